@@ -1,0 +1,79 @@
+"""Taichi runtime selection. Nothing here runs at import: call init() once.
+
+arch: 'cpu' (default), 'cuda', 'vulkan', 'metal', or 'auto' = CUDA or Metal when
+present, else the CPU (never a software Vulkan such as Mesa's lavapipe, which is
+slower than the CPU backend and has corrupted SPH state on this machine).
+"""
+from __future__ import annotations
+
+import taichi as ti
+
+from .errors import ConfigError
+
+ARCHS = ("cpu", "cuda", "vulkan", "metal", "auto")
+PRECISIONS = ("f32", "f64")
+
+_state = {"arch": None, "precision": None, "threads": None}
+
+
+def init(arch: str = "cpu", precision: str = "f32", threads: int | None = None,
+         offline_cache: bool = True, debug: bool = False) -> str:
+    """Initialise Taichi; returns the arch actually in use. Re-initialising resets all fields."""
+    if arch not in ARCHS:
+        raise ConfigError("arch", arch, f"one of {', '.join(ARCHS)}")
+    if precision not in PRECISIONS:
+        raise ConfigError("precision", precision, "'f32' or 'f64'")
+    if threads is not None and (not isinstance(threads, int) or threads < 1):
+        raise ConfigError("threads", threads, "a positive integer")
+    chosen = _resolve(arch)
+    kw = dict(arch=getattr(ti, chosen), default_fp=ti.f32 if precision == "f32" else ti.f64,
+              offline_cache=offline_cache, debug=debug, log_level=ti.WARN)
+    if threads is not None and chosen == "cpu":
+        kw["cpu_max_num_threads"] = threads
+    if chosen != "cpu":
+        kw["device_memory_fraction"] = 0.6
+    ti.init(**kw)
+    actual = _current_arch_name()
+    if arch not in ("auto", "cpu") and actual != arch:
+        raise ConfigError("arch", arch, f"a backend present on this machine (Taichi fell back to {actual})")
+    _state.update(arch=actual, precision=precision, threads=threads)
+    return actual
+
+
+def _resolve(arch: str) -> str:
+    if arch != "auto":
+        return arch
+    from taichi.lang.misc import is_arch_supported
+    for name in ("cuda", "metal"):
+        if is_arch_supported(getattr(ti, name)):
+            return name
+    return "cpu"
+
+
+def _current_arch_name() -> str:
+    from taichi.lang import impl
+    return str(impl.current_cfg().arch).split(".")[-1]
+
+
+def is_initialised() -> bool:
+    return _state["arch"] is not None
+
+
+def ensure(arch: str = "cpu", precision: str = "f32") -> str:
+    """Initialise with these settings unless init() was already called."""
+    if not is_initialised():
+        return init(arch, precision)
+    return _state["arch"]
+
+
+def arch() -> str | None:
+    return _state["arch"]
+
+
+def precision() -> str | None:
+    return _state["precision"]
+
+
+def real():
+    """The Taichi float type of the current precision."""
+    return ti.f64 if _state["precision"] == "f64" else ti.f32

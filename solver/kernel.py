@@ -1,0 +1,49 @@
+"""Cubic-spline smoothing kernel (paper eq. 19, physics.md 3.1), support 2h.
+
+    f(q) = 1/6 [(2-q)^3 - 4(1-q)^3]   0 <= q < 1
+           1/6 (2-q)^3                1 <= q < 2
+           0                          q >= 2
+    W(r, h) = (alpha_d / h^d) (3/2) f(q),   alpha_1 = 2/3, alpha_2 = 10/(7 pi), alpha_3 = 1/pi
+"""
+import math
+
+import numpy as np
+import taichi as ti
+
+ALPHA = {1: 2.0 / 3.0, 2: 10.0 / (7.0 * math.pi), 3: 1.0 / math.pi}
+SUPPORT = 2.0  # kernel support in units of h
+
+
+def norm(dim: int, h: float) -> float:
+    """alpha_d / h^d (physics.md 3.1)."""
+    return ALPHA[dim] / h**dim
+
+
+@ti.func
+def w(q, c):
+    """W = c (3/2) f(q) with c = alpha_d / h^d (eq. 19)."""
+    t2 = ti.max(2.0 - q, 0.0)
+    t1 = ti.max(1.0 - q, 0.0)
+    return c * 0.25 * (t2 * t2 * t2 - 4.0 * t1 * t1 * t1)
+
+
+@ti.func
+def dw(q, c_over_h):
+    """dW/dr = (c / h) (3/2) f'(q), f'(q) = -1/2 (2-q)^2 + 2 (1-q)^2 (second term for q < 1)."""
+    t2 = ti.max(2.0 - q, 0.0)
+    t1 = ti.max(1.0 - q, 0.0)
+    return c_over_h * 0.75 * (-t2 * t2 + 4.0 * t1 * t1)
+
+
+def w_np(r, h, dim):
+    """numpy reference of W(r, h) (eq. 19)."""
+    q = np.asarray(r, float) / h
+    t2, t1 = np.clip(2.0 - q, 0, None), np.clip(1.0 - q, 0, None)
+    return norm(dim, h) * 0.25 * (t2**3 - 4.0 * t1**3)
+
+
+def dw_np(r, h, dim):
+    """numpy reference of dW/dr."""
+    q = np.asarray(r, float) / h
+    t2, t1 = np.clip(2.0 - q, 0, None), np.clip(1.0 - q, 0, None)
+    return norm(dim, h) / h * 0.75 * (-t2**2 + 4.0 * t1**2)

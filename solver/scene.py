@@ -1,0 +1,273 @@
+"""Scenes as plain data, and builders for the benchmark set-ups (physics.md section 5).
+
+A Scene holds numpy arrays and numbers only, so presets and tests build one
+without touching Taichi. Particle kinds: FLUID, WALL (no-slip, Adami et al.
+2012) and WALL_SLIP (free-slip: left out of the viscous sum, physics.md 3.6).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import ConfigError
+
+FLUID, WALL, WALL_SLIP = 0, 1, 2
+GAMMA = 7.0  # Tait exponent, physics.md 3.2 (eq. 16)
+RHO0_WATER = 1000.0  # kg/m^3, physics.md section 2
+NU_WATER = 1.0e-6  # m^2/s, physics.md section 2
+G = 9.81  # m/s^2
+
+
+@dataclass
+class Scene:
+    """Initial particles, domain and physical constants.
+
+    x, v: (N, dim) positions [m] and velocities [m/s]; rho: (N,) density [kg/m^3];
+    kind: (N,) FLUID / WALL / WALL_SLIP. Particles carry mass rho0 dx^dim.
+    box_lo, box_hi: the domain; a particle outside it on a non-periodic axis is a
+    divergence. periodic: per axis. body_force: acceleration [m/s^2].
+    c0: artificial speed of sound (physics.md 3.2). info: geometry that the
+    metrics need (column width, tank length, ...).
+    """
+
+    name: str
+    dim: int
+    dx: float
+    h: float
+    x: np.ndarray
+    v: np.ndarray
+    rho: np.ndarray
+    kind: np.ndarray
+    box_lo: tuple
+    box_hi: tuple
+    periodic: tuple
+    body_force: tuple
+    c0: float
+    rho0: float = RHO0_WATER
+    nu: float = NU_WATER
+    info: dict = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return len(self.kind)
+
+    @property
+    def n_fluid(self) -> int:
+        return int(np.count_nonzero(self.kind == FLUID))
+
+    @property
+    def mass(self) -> float:
+        return self.rho0 * self.dx**self.dim
+
+    @property
+    def B(self) -> float:
+        """Tait stiffness B = rho0 c0^2 / gamma (physics.md 3.2)."""
+        return self.rho0 * self.c0**2 / GAMMA
+
+    def validate(self) -> None:
+        d = self.dim
+        if d not in (2, 3):
+            raise ConfigError("scene.dim", d, "2 or 3")
+        for key, val in (("scene.dx", self.dx), ("scene.h", self.h), ("scene.c0", self.c0),
+                         ("scene.rho0", self.rho0)):
+            if not (isinstance(val, (int, float)) and val > 0 and math.isfinite(val)):
+                raise ConfigError(key, val, "a positive number")
+        if self.nu < 0:
+            raise ConfigError("scene.nu", self.nu, "a number >= 0")
+        n = len(self.kind)
+        if n == 0 or not np.any(self.kind == FLUID):
+            raise ConfigError("scene.particles", n, "at least one fluid particle")
+        for key, arr, shape in (("scene.x", self.x, (n, d)), ("scene.v", self.v, (n, d)),
+                                ("scene.rho", self.rho, (n,))):
+            if arr.shape != shape:
+                raise ConfigError(key, arr.shape, f"an array of shape {shape}")
+            if not np.all(np.isfinite(arr)):
+                raise ConfigError(key, "non-finite values", "finite numbers")
+        if not set(np.unique(self.kind)) <= {FLUID, WALL, WALL_SLIP}:
+            raise ConfigError("scene.kind", sorted(set(np.unique(self.kind))), "0 fluid, 1 wall, 2 slip wall")
+        for key, tup in (("scene.box_lo", self.box_lo), ("scene.box_hi", self.box_hi),
+                         ("scene.periodic", self.periodic), ("scene.body_force", self.body_force)):
+            if len(tup) != d:
+                raise ConfigError(key, tup, f"{d} entries, one per axis")
+        lo, hi = np.asarray(self.box_lo, float), np.asarray(self.box_hi, float)
+        if np.any(hi <= lo):
+            raise ConfigError("scene.box", (tuple(lo), tuple(hi)), "box_hi > box_lo on every axis")
+        for ax in range(d):
+            if self.periodic[ax] and (hi[ax] - lo[ax]) < 3 * 2 * self.h:
+                raise ConfigError(f"scene.periodic[{ax}]", hi[ax] - lo[ax],
+                                  f"a periodic length of at least 3 x 2h = {6 * self.h:.4g} m "
+                                  "(the minimum image needs three neighbour cells)")
+        outside = np.any((self.x < lo) | (self.x >= hi), axis=1)
+        if np.any(outside):
+            i = int(np.argmax(outside))
+            raise ConfigError("scene.x", tuple(self.x[i]), f"positions inside the box {tuple(lo)} .. {tuple(hi)}")
+
+
+# ---------------------------------------------------------------- builders
+
+def lattice(lo, counts, dx) -> np.ndarray:
+    """Cell-centred lattice: lo + (i + 1/2) dx for i < counts on every axis."""
+    axes = [lo[k] + (np.arange(counts[k]) + 0.5) * dx for k in range(len(counts))]
+    grid = np.meshgrid(*axes, indexing="ij")
+    return np.stack([g.ravel() for g in grid], axis=1)
+
+
+def wall_layers(h: float, dx: float) -> int:
+    """Number of wall layers that cover the kernel support 2h (physics.md 3.6)."""
+    return int(math.ceil(2.0 * h / dx - 1e-9))
+
+
+def sound_speed(u_max: float, depth: float, g: float = G) -> float:
+    """c0 = 10 max(U_max, sqrt(g H)): Mach 0.1 for flow and head (physics.md 3.2)."""
+    return 10.0 * max(u_max, math.sqrt(g * depth))
+
+
+def hydrostatic_density(y, depth_top, rho0, c0, g=G):
+    """rho = rho0 (1 + rho0 g (H - y) / B)^(1/gamma): the Tait EOS inverted at the hydrostatic pressure."""
+    B = rho0 * c0**2 / GAMMA
+    p = rho0 * g * np.clip(depth_top - y, 0.0, None)
+    return rho0 * (1.0 + p / B) ** (1.0 / GAMMA)
+
+
+def _box_tank(dim, dx, nl, length, height, width, across):
+    """Wall particles of an open-topped tank [0, length] x [0, height] (x [0, width] in 3D).
+
+    across (3D only): 'walls' puts slip walls at z = 0 and z = width, 'periodic' none.
+    """
+    pad = nl * dx
+    nx = int(round(length / dx)) + 2 * nl
+    ny = int(round(height / dx)) + nl
+    if dim == 2:
+        pts = lattice((-pad, -pad), (nx, ny), dx)
+        inside = (pts[:, 0] > 0) & (pts[:, 0] < length) & (pts[:, 1] > 0)
+        return pts[~inside], np.full(np.count_nonzero(~inside), WALL, np.int8)
+    nz_in = int(round(width / dx))
+    zpad = pad if across == "walls" else 0.0
+    nz = nz_in + (2 * nl if across == "walls" else 0)
+    pts = lattice((-pad, -pad, -zpad), (nx, ny, nz), dx)
+    in_xy = (pts[:, 0] > 0) & (pts[:, 0] < length) & (pts[:, 1] > 0)
+    in_z = (pts[:, 2] > 0) & (pts[:, 2] < width)
+    keep = ~(in_xy & in_z)
+    pts, in_xy = pts[keep], in_xy[keep]
+    kind = np.where(in_xy, WALL_SLIP, WALL).astype(np.int8)  # the side walls across are free-slip
+    return pts, kind
+
+
+def dam_break(dx: float = 0.004, h_factor: float = 1.3, dim: int = 2, a: float = 0.146,
+              tank_length_factor: float = 4.0, tank_height_factor: float = 4.0,
+              width_particles: int = 4, across: str = "walls", c0: float | None = None,
+              g: float = G, rho0: float = RHO0_WATER, nu: float = NU_WATER) -> Scene:
+    """Collapsing water column (Koshizuka et al. 1995; physics.md 5.2).
+
+    Column a wide and 2a high against the left wall of a tank 4a long, at
+    hydrostatic density, released at t = 0. In 3D the column is width_particles
+    across, between slip walls (across='walls') or periodic (across='periodic').
+    """
+    _check_builder(dx, h_factor, dim)
+    if across not in ("walls", "periodic"):
+        raise ConfigError("scene.across", across, "'walls' or 'periodic'")
+    length, height = tank_length_factor * a, tank_height_factor * a
+    if tank_length_factor <= 1.0:
+        raise ConfigError("scene.tank_length", length, f"longer than the column width {a} m")
+    if tank_height_factor <= 2.0:
+        raise ConfigError("scene.tank_height", height, f"higher than the column height {2 * a} m")
+    h = h_factor * dx
+    nl = wall_layers(h, dx)
+    ncol = (int(round(a / dx)), int(round(2 * a / dx)))
+    if min(ncol) < 2:
+        raise ConfigError("scene.dx", dx, f"at most {a / 2:.4g} m (the column needs 2 particles across)")
+    width = width_particles * dx
+    if dim == 2:
+        fluid = lattice((0.0, 0.0), ncol, dx)
+    else:
+        fluid = lattice((0.0, 0.0, 0.0), (*ncol, width_particles), dx)
+    walls, wkind = _box_tank(dim, dx, nl, length, height, width, across)
+    c0 = sound_speed(math.sqrt(2 * g * 2 * a), 2 * a, g) if c0 is None else c0
+    B = rho0 * c0**2 / GAMMA
+    x = np.concatenate([fluid, walls])
+    kind = np.concatenate([np.zeros(len(fluid), np.int8), wkind])
+    rho = np.full(len(x), rho0)
+    rho[: len(fluid)] = hydrostatic_density(fluid[:, 1], 2 * a, rho0, c0, g)
+    pad = nl * dx
+    lo = [-pad - dx, -pad - dx]
+    hi = [length + pad + dx, height + 2 * a]
+    per = [False, False]
+    body = [0.0, -g]
+    if dim == 3:
+        if across == "walls":
+            lo.append(-pad - dx)
+            hi.append(width + pad + dx)
+            per.append(False)
+        else:
+            lo.append(0.0)
+            hi.append(width)
+            per.append(True)
+        body.append(0.0)
+    del B
+    return Scene(name="dambreak" if dim == 2 else "dambreak3d", dim=dim, dx=dx, h=h, x=x,
+                 v=np.zeros_like(x), rho=rho, kind=kind, box_lo=tuple(lo), box_hi=tuple(hi),
+                 periodic=tuple(per), body_force=tuple(body), c0=c0, rho0=rho0, nu=nu,
+                 info={"case": "dambreak", "column_width": a, "column_height": 2 * a,
+                       "tank_length": length, "tank_height": height, "g": g})
+
+
+def tank_at_rest(dx: float = 0.004, h_factor: float = 1.3, dim: int = 2, depth: float = 0.292,
+                 length: float = 0.584, width_particles: int = 4, c0: float | None = None,
+                 g: float = G, rho0: float = RHO0_WATER, nu: float = NU_WATER) -> Scene:
+    """Water at rest in the dam-break tank (physics.md 5.1): hydrostatic p = rho0 g (H - y)."""
+    _check_builder(dx, h_factor, dim)
+    h = h_factor * dx
+    nl = wall_layers(h, dx)
+    n = (int(round(length / dx)), int(round(depth / dx)))
+    width = width_particles * dx
+    fluid = lattice((0.0, 0.0), n, dx) if dim == 2 else lattice((0.0, 0.0, 0.0), (*n, width_particles), dx)
+    height = 1.5 * depth
+    walls, wkind = _box_tank(dim, dx, nl, length, height, width, "walls")
+    c0 = sound_speed(0.0, depth, g) if c0 is None else c0
+    x = np.concatenate([fluid, walls])
+    kind = np.concatenate([np.zeros(len(fluid), np.int8), wkind])
+    rho = np.full(len(x), rho0)
+    rho[: len(fluid)] = hydrostatic_density(fluid[:, 1], depth, rho0, c0, g)
+    pad = nl * dx
+    lo, hi = [-pad - dx, -pad - dx], [length + pad + dx, height + depth]
+    body = [0.0, -g]
+    if dim == 3:
+        lo.append(-pad - dx)
+        hi.append(width + pad + dx)
+        body.append(0.0)
+    return Scene(name="tank_at_rest", dim=dim, dx=dx, h=h, x=x, v=np.zeros_like(x), rho=rho,
+                 kind=kind, box_lo=tuple(lo), box_hi=tuple(hi), periodic=(False,) * dim,
+                 body_force=tuple(body), c0=c0, rho0=rho0, nu=nu,
+                 info={"case": "tank_at_rest", "depth": depth, "tank_length": length, "g": g})
+
+
+def periodic_box(counts, dx: float = 0.01, h_factor: float = 1.3, velocity=None, c0: float = 10.0,
+                 rho0: float = RHO0_WATER, nu: float = NU_WATER, jitter: float = 0.0, seed: int = 0) -> Scene:
+    """A fully periodic lattice of fluid without body force (tests: momentum, periodic wrap).
+
+    velocity: None (rest), an (N, dim) array, or a callable x -> (N, dim).
+    jitter: random displacement as a fraction of dx.
+    """
+    dim = len(counts)
+    _check_builder(dx, h_factor, dim)
+    x = lattice((0.0,) * dim, counts, dx)
+    L = np.asarray(counts, float) * dx
+    if jitter:
+        x = x + np.random.default_rng(seed).uniform(-jitter, jitter, x.shape) * dx
+        x = np.mod(x, L)
+    v = np.zeros_like(x) if velocity is None else np.asarray(velocity(x) if callable(velocity) else velocity, float)
+    return Scene(name="periodic_box", dim=dim, dx=dx, h=h_factor * dx, x=x, v=v,
+                 rho=np.full(len(x), rho0), kind=np.zeros(len(x), np.int8),
+                 box_lo=(0.0,) * dim, box_hi=tuple(L), periodic=(True,) * dim,
+                 body_force=(0.0,) * dim, c0=c0, rho0=rho0, nu=nu, info={"case": "periodic_box"})
+
+
+def _check_builder(dx, h_factor, dim):
+    if dim not in (2, 3):
+        raise ConfigError("scene.dim", dim, "2 or 3")
+    if not (isinstance(dx, (int, float)) and dx > 0):
+        raise ConfigError("scene.dx", dx, "a positive number of metres")
+    if not (isinstance(h_factor, (int, float)) and 1.0 <= h_factor <= 2.5):
+        raise ConfigError("scene.h_factor", h_factor, "a number from 1.0 to 2.5 (physics.md 3.1: 1.3)")

@@ -1,0 +1,462 @@
+"""The solver facade: Simulation(scene, params), step(), snapshot().
+
+Knows nothing of windows or files. One step is five kernel launches:
+
+    _prepass  walls: Adami pressure, density, ghost velocity (3.6); fluid: nu_t and T (3.5)
+    _forces   fluid: a(r^n, rho^n, v^n) = g + pressure + laminar + SPS - v div v (3.4)
+    (host)    dt from the reductions of _forces (3.7)
+    _update   fluid: v^{n+1}, rho^{n+1} = rho^n + dt D(r^n, v^{n+1}), grad v for the next
+              step, XSPH, r^{n+1}  -> written to the *_n buffers (3.3, 3.5, 3.7)
+    (host)    divergence check; on failure the state of step n is still in place
+    _sort     counting sort of the *_n buffers by cell into the state fields (grid.py), p = EOS(rho)
+
+The velocity gradient used by the SPS stress of step n+1 is the one _update
+computed from v^{n+1} at r^n (DualSPHysics reuses the previous step's gradient
+the same way); tests/test_simulation.py checks it against the same-step one.
+"""
+
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import taichi as ti
+
+from . import backend, eos, terms, walls
+from . import kernel as K
+from .errors import ConfigError, DivergenceError
+from .grid import NeighbourGrid
+from .integrator import DT_COLLAPSE, RHO_ERROR_LIMIT, adaptive_dt
+from .params import Params
+from .scene import FLUID, WALL, WALL_SLIP, Scene
+
+ETA2 = 0.01  # Morris et al. (1997) regulariser eta^2 = 0.01 h^2 (physics.md 3.4)
+# slots of the reduction vector `stats`
+A_MAX, V_MAX, NU_MAX, RHO_ERR, CHECKSUM, N_OUT, N_STATS = 0, 1, 2, 3, 4, 5, 8
+
+
+@dataclass
+class Snapshot:
+    """State at time t, arrays ordered by particle id (the scene's order)."""
+
+    t: float
+    step: int
+    dt: float
+    x: np.ndarray
+    v: np.ndarray
+    rho: np.ndarray
+    p: np.ndarray
+    nu_t: np.ndarray
+    kind: np.ndarray
+    acc: np.ndarray
+    grad_v: np.ndarray
+    params: dict = field(default_factory=dict)
+
+    @property
+    def fluid(self) -> np.ndarray:
+        return self.kind == FLUID
+
+
+@ti.data_oriented
+class Simulation:
+    """WCSPH with the sph / xsph / present methods on one scene.
+
+    params may be changed between steps (sim.params.cs = 0.2, sim.set_method('xsph')).
+    """
+
+    def __init__(self, scene: Scene, params: "Params | None" = None, arch: str = "cpu", precision: str = "f32"):
+        scene.validate()
+        self.scene = scene
+        self.params = params if params is not None else Params()
+        self.params.validate()
+        self.arch = backend.ensure(arch, precision)
+        real = backend.real()
+        self.real = real
+        d = self.dim = scene.dim
+        self.n = scene.n
+        self.n_fluid = scene.n_fluid
+        self.h = float(scene.h)
+        self.rho0 = float(scene.rho0)
+        self.B = float(scene.B)
+        self.c0 = float(scene.c0)
+        self.body = tuple(float(g) for g in scene.body_force)
+        self.box_lo = tuple(float(v) for v in scene.box_lo)
+        self.box_hi = tuple(float(v) for v in scene.box_hi)
+        self.periodic = tuple(bool(p) for p in scene.periodic)
+        self.w_norm = K.norm(d, self.h)
+        self.grid = NeighbourGrid(d, self.box_lo, self.box_hi, self.periodic, self.h, self.n,
+                                  serial_scatter=(self.arch == "cpu"))
+
+        vec, mat = ti.types.vector(d, real), ti.types.matrix(d, d, real)
+        N = self.n
+        # state (sorted by cell) and the next-step buffers (*_n) that _sort gathers from
+        self.x, self.x_n = vec.field(shape=N), vec.field(shape=N)
+        self.v, self.v_n = vec.field(shape=N), vec.field(shape=N)
+        self.rho, self.rho_n = ti.field(real, N), ti.field(real, N)
+        self.grad_v, self.grad_v_n = mat.field(shape=N), mat.field(shape=N)
+        self.m, self.m_n = ti.field(real, N), ti.field(real, N)
+        self.kind, self.kind_n = ti.field(ti.i32, N), ti.field(ti.i32, N)
+        self.pid, self.pid_n = ti.field(ti.i32, N), ti.field(ti.i32, N)
+        # per-step scratch
+        self.p = ti.field(real, N)
+        self.acc = vec.field(shape=N)
+        self.drho = ti.field(real, N)
+        self.nu_t = ti.field(real, N)
+        self.tau = mat.field(shape=N)
+        self.v_ghost = vec.field(shape=N)
+        self.stats = ti.field(real, N_STATS)
+        self.first_out = ti.field(ti.i32, ())
+
+        self.t = 0.0
+        self.step_count = 0
+        self.dt = 0.0
+        self.dt_cfl = 0.0
+        self.dt0 = None
+        self.compile_time = 0.0
+        self.phase_time = {"prepass": 0.0, "forces": 0.0, "update": 0.0, "sort": 0.0}
+        self.profile = False
+        self._load(scene.x, scene.v, scene.rho, np.full(N, scene.mass), scene.kind,
+                   np.arange(N, dtype=np.int32), None)
+
+    # ------------------------------------------------------------ parameters
+    def set_method(self, method: str) -> None:
+        """Switch method between steps; an unset viscosity multiplier follows the new method's default."""
+        self.params.method = method
+        self.params.validate()
+
+    def _coefficients(self):
+        p = self.params
+        p.validate()
+        delta = self.h if p.delta == "h" else self.scene.dx
+        use_sps = 1 if (p.method == "present" and p.cs > 0.0) else 0
+        return dict(
+            nu_m=self.scene.nu * p.effective_visc_mult,
+            cs_delta2=(p.cs * delta) ** 2 if use_sps else 0.0,
+            use_sps=use_sps,
+            div_v=1 if (p.method == "present" and p.div_v_term) else 0,
+            eps_xsph=p.xsph_eps if p.method == "xsph" else 0.0,
+        )
+
+    # ------------------------------------------------------------ loading
+    def _load(self, x, v, rho, m, kind, pid, grad_v):
+        N, d = self.n, self.dim
+        np_real = np.float64 if self.real == ti.f64 else np.float32
+        self.x_n.from_numpy(np.ascontiguousarray(x, dtype=np_real))
+        self.v_n.from_numpy(np.ascontiguousarray(v, dtype=np_real))
+        self.rho_n.from_numpy(np.ascontiguousarray(rho, dtype=np_real))
+        self.m_n.from_numpy(np.ascontiguousarray(m, dtype=np_real))
+        self.kind_n.from_numpy(np.ascontiguousarray(kind, dtype=np.int32))
+        self.pid_n.from_numpy(np.ascontiguousarray(pid, dtype=np.int32))
+        g = np.zeros((N, d, d), np_real) if grad_v is None else np.ascontiguousarray(grad_v, dtype=np_real)
+        self.grad_v_n.from_numpy(g)
+        self.acc.fill(0.0)
+        self._sort()
+        if grad_v is None:
+            # grad v of the initial state: one _update with dt = 0 (computes it, moves nothing)
+            c = self._coefficients()
+            self._prepass(c["cs_delta2"], c["use_sps"])
+            self._update(0.0, 0.0)
+            self._sort()
+
+    def _sort(self):
+        self.grid.build(self.x_n, self.kind_n, self.n)
+        self._gather()
+
+    @ti.kernel
+    def _gather(self):
+        for i in range(self.n):
+            j = self.grid.perm[i]
+            self.x[i] = self.x_n[j]
+            self.v[i] = self.v_n[j]
+            self.rho[i] = self.rho_n[j]
+            self.grad_v[i] = self.grad_v_n[j]
+            self.m[i] = self.m_n[j]
+            self.kind[i] = self.kind_n[j]
+            self.pid[i] = self.pid_n[j]
+            self.p[i] = eos.pressure(self.rho[i], self.rho0, self.B)  # eq. 16 (walls: overwritten in _prepass)
+
+    # ------------------------------------------------------------ kernels
+    @ti.kernel
+    def _prepass(self, cs_delta2: float, use_sps: ti.i32):
+        """Walls: Adami state (physics.md 3.6). Fluid: nu_t and T = 2 rho nu_t S (3.5)."""
+        g = ti.Vector(self.body)
+        for a in range(self.n):
+            if self.kind[a] == FLUID:
+                nu_t, T = 0.0, ti.Matrix.zero(float, self.dim, self.dim)
+                if use_sps != 0:
+                    nu_t, T = terms.smagorinsky(self.grad_v[a], cs_delta2, self.rho[a])
+                self.nu_t[a] = nu_t
+                self.tau[a] = T
+            else:
+                xa = self.x[a]
+                ca = self.grid.cell_coord(xa)
+                sW, spW = 0.0, 0.0
+                srW = ti.Vector.zero(float, self.dim)
+                svW = ti.Vector.zero(float, self.dim)
+                if self.grid.has_fluid_near(ca):
+                    for s in range(self.grid.n_segments):
+                        b0, b1 = self.grid.segment(ca, s)
+                        for b in range(b0, b1):
+                            if self.kind[b] == FLUID:
+                                r_wf = self.grid.min_image(xa - self.x[b])
+                                q = r_wf.norm() / self.h
+                                if q < K.SUPPORT:
+                                    W = K.w(q, self.w_norm)
+                                    sW += W
+                                    spW += self.p[b] * W
+                                    srW += self.rho[b] * W * r_wf
+                                    svW += self.v[b] * W
+                p_w, rho_w, v_g = walls.wall_state(sW, spW, srW, svW, g, self.v[a], self.rho0, self.B)
+                self.p[a] = p_w
+                self.rho[a] = rho_w
+                self.v_ghost[a] = v_g
+                self.nu_t[a] = 0.0
+                self.tau[a] = ti.Matrix.zero(float, self.dim, self.dim)
+
+    @ti.kernel
+    def _forces(self, nu_m: float, use_sps: ti.i32, div_v: ti.i32):
+        """a_a = g + pressure + laminar + SPS + v_a drho_a/dt / rho_a   (physics.md 3.4)."""
+        g = ti.Vector(self.body)
+        h = self.h
+        eta2 = ETA2 * h * h
+        support2 = (K.SUPPORT * h) ** 2
+        tiny2 = 1e-12 * h * h
+        c_over_h = self.w_norm / h
+        for i in range(N_STATS):
+            self.stats[i] = 0.0
+        for a in range(self.n):
+            if self.kind[a] == FLUID:
+                xa, va, rho_a = self.x[a], self.v[a], self.rho[a]
+                pa_r2 = self.p[a] / (rho_a * rho_a)
+                Ta_r2 = self.tau[a] / (rho_a * rho_a)
+                acc = ti.Vector.zero(float, self.dim)
+                D = 0.0
+                ca = self.grid.cell_coord(xa)
+                for s in range(self.grid.n_segments):
+                    b0, b1 = self.grid.segment(ca, s)
+                    for b in range(b0, b1):
+                        r_ab = self.grid.min_image(xa - self.x[b])
+                        r2 = r_ab.norm_sqr()
+                        if tiny2 < r2 < support2:
+                            r = ti.sqrt(r2)
+                            gW = K.dw(r / h, c_over_h) / r * r_ab
+                            m_b, rho_b, kb = self.m[b], self.rho[b], self.kind[b]
+                            vb = self.v[b]
+                            acc += terms.pressure(m_b, pa_r2, self.p[b] / (rho_b * rho_b), gW)
+                            D += terms.continuity(m_b, va - vb, gW)
+                            if kb != WALL_SLIP:  # free-slip walls stay out of the viscous sum (3.6)
+                                vv = vb
+                                if kb == WALL:
+                                    vv = self.v_ghost[b]
+                                acc += terms.laminar(m_b, nu_m, rho_a, rho_b, r_ab, r2, eta2, gW, va - vv)
+                            if use_sps != 0:
+                                acc += terms.sps_stress(m_b, Ta_r2, self.tau[b] / (rho_b * rho_b), gW)
+                if div_v != 0:
+                    acc += va * D / rho_a  # -v (div v), paper eq. 13 (physics.md 3.4)
+                self.drho[a] = D
+                self.acc[a] = acc + g
+                ti.atomic_max(self.stats[A_MAX], acc.norm())
+                ti.atomic_max(self.stats[V_MAX], va.norm())
+                ti.atomic_max(self.stats[NU_MAX], self.nu_t[a])
+
+    @ti.kernel
+    def _update(self, dt: float, eps_xsph: float):
+        """v^{n+1}, rho^{n+1} with the new velocity, grad v, XSPH and r^{n+1} (physics.md 3.3, 3.5, 3.7)."""
+        h = self.h
+        support2 = (K.SUPPORT * h) ** 2
+        tiny2 = 1e-12 * h * h
+        c_over_h = self.w_norm / h
+        lo, hi = ti.Vector(self.box_lo), ti.Vector(self.box_hi)
+        self.first_out[None] = self.n
+        for a in range(self.n):
+            xa, rho_a = self.x[a], self.rho[a]
+            if self.kind[a] == FLUID:
+                va1 = self.v[a] + dt * self.acc[a]
+                D = 0.0
+                G = ti.Matrix.zero(float, self.dim, self.dim)
+                xs = ti.Vector.zero(float, self.dim)
+                ca = self.grid.cell_coord(xa)
+                for s in range(self.grid.n_segments):
+                    b0, b1 = self.grid.segment(ca, s)
+                    for b in range(b0, b1):
+                        r_ab = self.grid.min_image(xa - self.x[b])
+                        r2 = r_ab.norm_sqr()
+                        if tiny2 < r2 < support2:
+                            r = ti.sqrt(r2)
+                            gW = K.dw(r / h, c_over_h) / r * r_ab
+                            m_b, rho_b, kb = self.m[b], self.rho[b], self.kind[b]
+                            vb1 = self.v[b]
+                            if kb == FLUID:
+                                vb1 += dt * self.acc[b]
+                            D += terms.continuity(m_b, va1 - vb1, gW)
+                            vg = vb1  # slip walls: zero-gradient (no contribution)
+                            if kb == WALL:
+                                vg = self.v_ghost[b]
+                            if kb != WALL_SLIP:
+                                G += terms.velocity_gradient(m_b / rho_b, va1 - vg, gW)
+                            if eps_xsph != 0.0 and kb == FLUID:
+                                xs += terms.xsph(m_b, rho_a, rho_b, vb1 - va1, K.w(r / h, self.w_norm))
+                rho1 = rho_a + dt * D
+                x1 = self.grid.wrap(xa + dt * (va1 + eps_xsph * xs))
+                self.x_n[a], self.v_n[a], self.rho_n[a], self.grad_v_n[a] = x1, va1, rho1, G
+                ti.atomic_max(self.stats[RHO_ERR], ti.abs(rho1 / self.rho0 - 1.0))
+                self.stats[CHECKSUM] += x1.sum() + va1.sum() + rho1 / self.rho0
+                out = False
+                for k in ti.static(range(self.dim)):
+                    if ti.static(not self.periodic[k]):
+                        out = out or x1[k] < lo[k] or x1[k] >= hi[k]
+                if out:
+                    self.stats[N_OUT] += 1.0
+                    ti.atomic_min(self.first_out[None], a)
+            else:
+                self.x_n[a], self.v_n[a], self.rho_n[a] = xa, self.v[a], rho_a
+                self.grad_v_n[a] = ti.Matrix.zero(float, self.dim, self.dim)
+            self.m_n[a], self.kind_n[a], self.pid_n[a] = self.m[a], self.kind[a], self.pid[a]
+
+    # ------------------------------------------------------------ stepping
+    def step(self, dt_max=None) -> float:
+        """Advance one step (at most dt_max long); returns dt. Raises DivergenceError."""
+        t_start = time.perf_counter()
+        first = self.step_count == 0 and self.compile_time == 0.0
+        c = self._coefficients()
+        self._timed("prepass", self._prepass, c["cs_delta2"], c["use_sps"])
+        self._timed("forces", self._forces, c["nu_m"], c["use_sps"], c["div_v"])
+        st = self.stats.to_numpy()
+        a_max, v_max = float(st[A_MAX]), float(st[V_MAX])
+        nu_max = c["nu_m"] + float(st[NU_MAX])
+        for name, val in (("max |a|", a_max), ("max |v|", v_max)):
+            if not math.isfinite(val):
+                raise DivergenceError(self.t, self.step_count, name, val, self._hint())
+        dt_cfl = adaptive_dt(self.h, self.c0, v_max, a_max, nu_max, self.params.cfl)
+        if self.dt0 is None:
+            self.dt0 = dt_cfl
+        if dt_cfl < DT_COLLAPSE * self.dt0:
+            raise DivergenceError(self.t, self.step_count, "dt", f"{dt_cfl:.3e} s (initial {self.dt0:.3e} s)",
+                                  self._hint())
+        dt = self.params.dt_fixed if self.params.dt_fixed is not None else dt_cfl
+        if dt_max is not None:
+            dt = min(dt, dt_max)
+        self._timed("update", self._update, dt, c["eps_xsph"])
+        self._check(dt)
+        self._timed("sort", self._sort)
+        self.t += dt
+        self.step_count += 1
+        self.dt, self.dt_cfl = dt, dt_cfl
+        if first:
+            self.compile_time = time.perf_counter() - t_start
+        return dt
+
+    def advance_to(self, t_target: float, callback=None) -> int:
+        """Step until t reaches t_target exactly (the last step is shortened); returns the steps taken."""
+        steps = 0
+        while self.t < t_target - 1e-12 * max(1.0, t_target):
+            self.step(dt_max=t_target - self.t)
+            steps += 1
+            if callback is not None:
+                callback(self)
+        return steps
+
+    def _timed(self, phase, fn, *args):
+        t0 = time.perf_counter()
+        fn(*args)
+        if self.profile:
+            ti.sync()
+        self.phase_time[phase] += time.perf_counter() - t0
+
+    def _check(self, dt):
+        st = self.stats.to_numpy()
+        t1, s1 = self.t + dt, self.step_count + 1
+        if not math.isfinite(float(st[CHECKSUM])):
+            raise DivergenceError(t1, s1, "fluid state", "NaN or inf", self._hint())
+        if st[N_OUT] > 0:
+            i = int(self.first_out[None])
+            xi = tuple(round(float(c), 5) for c in self.x_n[i])
+            raise DivergenceError(t1, s1, "position", f"particle {int(self.pid[i])} at {xi} m left the domain "
+                                  f"{self.box_lo}..{self.box_hi} ({int(st[N_OUT])} particles out)", self._hint())
+        if st[RHO_ERR] > RHO_ERROR_LIMIT:
+            raise DivergenceError(t1, s1, "max |rho/rho0 - 1|", f"{float(st[RHO_ERR]):.3g} (limit {RHO_ERROR_LIMIT})",
+                                  self._hint())
+
+    def _hint(self) -> str:
+        p = self.params
+        if p.dt_fixed is not None:
+            return "a fixed dt above the stability limit; drop dt_fixed or reduce it"
+        if p.method != "present" and p.effective_visc_mult < 100:
+            return f"{p.method} needs about 100 x water viscosity (visc_mult = {p.effective_visc_mult:g})"
+        return "try a smaller cfl or a larger viscosity multiplier"
+
+    # ------------------------------------------------------------ read-out
+    def _by_id(self, f):
+        arr = f.to_numpy()[: self.n]
+        out = np.empty_like(arr)
+        out[self.pid.to_numpy()[: self.n]] = arr
+        return out
+
+    def snapshot(self) -> Snapshot:
+        """numpy copy of the current state, ordered by particle id."""
+        pid = self.pid.to_numpy()
+        order = np.empty_like(pid)
+        order[pid] = np.arange(len(pid))
+
+        def by_id(f):
+            return f.to_numpy()[order]
+
+        c = self._coefficients()
+        self._prepass(c["cs_delta2"], c["use_sps"])  # p of walls and nu_t for the current parameters
+        return Snapshot(t=self.t, step=self.step_count, dt=self.dt, x=by_id(self.x), v=by_id(self.v),
+                        rho=by_id(self.rho), p=by_id(self.p), nu_t=by_id(self.nu_t),
+                        kind=by_id(self.kind).astype(np.int8), acc=by_id(self.acc), grad_v=by_id(self.grad_v),
+                        params={**self.params.as_dict(), "visc_mult_effective": self.params.effective_visc_mult})
+
+    def evaluate_acceleration(self) -> np.ndarray:
+        """a(r^n, rho^n, v^n) with the current parameters, by particle id, without stepping."""
+        c = self._coefficients()
+        self._prepass(c["cs_delta2"], c["use_sps"])
+        self._forces(c["nu_m"], c["use_sps"], c["div_v"])
+        return self._by_id(self.acc)
+
+    # ------------------------------------------------------------ checkpoints
+    def state(self) -> dict:
+        """Everything needed to continue bit-identically: arrays in the internal (cell-sorted) order."""
+        return {"t": self.t, "step": self.step_count, "dt": self.dt, "dt0": -1.0 if self.dt0 is None else self.dt0,
+                "x": self.x.to_numpy(), "v": self.v.to_numpy(), "rho": self.rho.to_numpy(),
+                "grad_v": self.grad_v.to_numpy(), "m": self.m.to_numpy(), "kind": self.kind.to_numpy(),
+                "pid": self.pid.to_numpy()}
+
+    def load_state(self, st: dict) -> None:
+        """Restore a state() dict (same scene)."""
+        if len(st["pid"]) != self.n:
+            raise ConfigError("state.particles", len(st["pid"]), f"{self.n} particles (the scene's count)")
+        self._load(st["x"], st["v"], st["rho"], st["m"], st["kind"], st["pid"], st["grad_v"])
+        self.t, self.step_count, self.dt = float(st["t"]), int(st["step"]), float(st["dt"])
+        self.dt0 = None if float(st["dt0"]) < 0 else float(st["dt0"])
+
+    # ------------------------------------------------------------ diagnostics (tests)
+    def neighbour_lists(self, max_neighbours: int = 128) :
+        """Sorted particle ids within 2h of each particle (by id), from the grid."""
+        nb = ti.field(ti.i32, (self.n, max_neighbours))
+        cnt = ti.field(ti.i32, self.n)
+        self._collect(nb, cnt, max_neighbours)
+        nb_np, cnt_np, pid = nb.to_numpy(), cnt.to_numpy(), self.pid.to_numpy()
+        if cnt_np.max() > max_neighbours:
+            raise ValueError(f"more than {max_neighbours} neighbours")
+        out = [None] * self.n
+        for i in range(self.n):
+            out[pid[i]] = np.sort(pid[nb_np[i, : cnt_np[i]]])
+        return out
+
+    @ti.kernel
+    def _collect(self, nb: ti.template(), cnt: ti.template(), cap: ti.i32):
+        support2 = (K.SUPPORT * self.h) ** 2
+        for a in range(self.n):
+            ca = self.grid.cell_coord(self.x[a])
+            k = 0
+            for s in range(self.grid.n_segments):
+                b0, b1 = self.grid.segment(ca, s)
+                for b in range(b0, b1):
+                    if b != a and self.grid.min_image(self.x[a] - self.x[b]).norm_sqr() < support2:
+                        if k < cap:
+                            nb[a, k] = b
+                        k += 1
+            cnt[a] = k
