@@ -155,44 +155,46 @@ def _box_tank(dim, dx, nl, length, height, width, across):
     return pts, kind
 
 
-def dam_break(dx: float = 0.004, h_factor: float = 1.3, dim: int = 2, a: float = 0.146,
-              tank_length_factor: float = 4.0, tank_height_factor: float = 4.0,
+def dam_break(dx: float = 0.004, h_factor: float = 1.3, dim: int = 2, column_width: float = 0.146,
+              column_height: float = 0.292, tank_length: float = 0.584, tank_height: float = 0.584,
               width_particles: int = 4, across: str = "walls", c0: float | None = None,
               g: float = G, rho0: float = RHO0_WATER, nu: float = NU_WATER) -> Scene:
     """Collapsing water column (Koshizuka et al. 1995; physics.md 5.2).
 
-    Column a wide and 2a high against the left wall of a tank 4a long, at
-    hydrostatic density, released at t = 0. In 3D the column is width_particles
-    across, between slip walls (across='walls') or periodic (across='periodic').
+    A column a = column_width wide and column_height high (2a in the paper) against
+    the left wall of a tank (4a long in the paper), at hydrostatic density, released
+    at t = 0. In 3D the column is width_particles across, between free-slip walls
+    (across='walls') or periodic (across='periodic').
     """
     _check_builder(dx, h_factor, dim)
     if across not in ("walls", "periodic"):
         raise ConfigError("scene.across", across, "'walls' or 'periodic'")
-    length, height = tank_length_factor * a, tank_height_factor * a
-    if tank_length_factor <= 1.0:
-        raise ConfigError("scene.tank_length", length, f"longer than the column width {a} m")
-    if tank_height_factor <= 2.0:
-        raise ConfigError("scene.tank_height", height, f"higher than the column height {2 * a} m")
+    a = column_width
+    if not 0 < column_width < tank_length:
+        raise ConfigError("scene.column_width", column_width, f"> 0 and less than tank_length = {tank_length} m")
+    if not 0 < column_height < tank_height:
+        raise ConfigError("scene.column_height", column_height, f"> 0 and less than tank_height = {tank_height} m")
     h = h_factor * dx
     nl = wall_layers(h, dx)
-    ncol = (int(round(a / dx)), int(round(2 * a / dx)))
+    ncol = (int(round(column_width / dx)), int(round(column_height / dx)))
     if min(ncol) < 2:
-        raise ConfigError("scene.dx", dx, f"at most {a / 2:.4g} m (the column needs 2 particles across)")
+        raise ConfigError("scene.dx", dx, f"at most {min(column_width, column_height) / 2:.4g} m "
+                          "(the column needs 2 particles across)")
     width = width_particles * dx
     if dim == 2:
         fluid = lattice((0.0, 0.0), ncol, dx)
     else:
         fluid = lattice((0.0, 0.0, 0.0), (*ncol, width_particles), dx)
-    walls, wkind = _box_tank(dim, dx, nl, length, height, width, across)
-    c0 = sound_speed(math.sqrt(2 * g * 2 * a), 2 * a, g) if c0 is None else c0
-    B = rho0 * c0**2 / GAMMA
+    walls, wkind = _box_tank(dim, dx, nl, tank_length, tank_height, width, across)
+    H0 = ncol[1] * dx
+    c0 = sound_speed(math.sqrt(2 * g * H0), H0, g) if c0 is None else c0  # U_max = sqrt(2 g H0), physics.md 3.2
     x = np.concatenate([fluid, walls])
     kind = np.concatenate([np.zeros(len(fluid), np.int8), wkind])
     rho = np.full(len(x), rho0)
-    rho[: len(fluid)] = hydrostatic_density(fluid[:, 1], 2 * a, rho0, c0, g)
+    rho[: len(fluid)] = hydrostatic_density(fluid[:, 1], H0, rho0, c0, g)
     pad = nl * dx
     lo = [-pad - dx, -pad - dx]
-    hi = [length + pad + dx, height + 2 * a]
+    hi = [tank_length + pad + dx, tank_height + H0]  # headroom above the walls for splashes
     per = [False, False]
     body = [0.0, -g]
     if dim == 3:
@@ -205,12 +207,11 @@ def dam_break(dx: float = 0.004, h_factor: float = 1.3, dim: int = 2, a: float =
             hi.append(width)
             per.append(True)
         body.append(0.0)
-    del B
     return Scene(name="dambreak" if dim == 2 else "dambreak3d", dim=dim, dx=dx, h=h, x=x,
                  v=np.zeros_like(x), rho=rho, kind=kind, box_lo=tuple(lo), box_hi=tuple(hi),
                  periodic=tuple(per), body_force=tuple(body), c0=c0, rho0=rho0, nu=nu,
-                 info={"case": "dambreak", "column_width": a, "column_height": 2 * a,
-                       "tank_length": length, "tank_height": height, "g": g})
+                 info={"case": "dambreak", "column_width": ncol[0] * dx, "column_height": H0,
+                       "tank_length": tank_length, "tank_height": tank_height, "g": g})
 
 
 def tank_at_rest(dx: float = 0.004, h_factor: float = 1.3, dim: int = 2, depth: float = 0.292,

@@ -42,7 +42,7 @@ class Snapshot:
 
     t: float
     step: int
-    dt: float
+    dt: float  # the last adaptive (CFL) step; the step actually taken may be shorter to land on an output time
     x: np.ndarray
     v: np.ndarray
     rho: np.ndarray
@@ -404,7 +404,7 @@ class Simulation:
 
         c = self._coefficients()
         self._prepass(c["cs_delta2"], c["use_sps"])  # p of walls and nu_t for the current parameters
-        return Snapshot(t=self.t, step=self.step_count, dt=self.dt, x=by_id(self.x), v=by_id(self.v),
+        return Snapshot(t=self.t, step=self.step_count, dt=self.dt_cfl or self.dt, x=by_id(self.x), v=by_id(self.v),
                         rho=by_id(self.rho), p=by_id(self.p), nu_t=by_id(self.nu_t),
                         kind=by_id(self.kind).astype(np.int8), acc=by_id(self.acc), grad_v=by_id(self.grad_v),
                         params={**self.params.as_dict(), "visc_mult_effective": self.params.effective_visc_mult})
@@ -415,6 +415,17 @@ class Simulation:
         self._prepass(c["cs_delta2"], c["use_sps"])
         self._forces(c["nu_m"], c["use_sps"], c["div_v"])
         return self._by_id(self.acc)
+
+    def fresh_velocity_gradient(self) -> np.ndarray:
+        """grad v computed now from the current state (by id), for comparison with the stored, reused one."""
+        c = self._coefficients()
+        self._prepass(c["cs_delta2"], c["use_sps"])
+        self.acc.fill(0.0)
+        self._update(0.0, 0.0)  # dt = 0: writes grad v of the current state into grad_v_n, moves nothing
+        g, pid = self.grad_v_n.to_numpy()[: self.n], self.pid_n.to_numpy()[: self.n]
+        out = np.empty_like(g)
+        out[pid] = g
+        return out
 
     # ------------------------------------------------------------ checkpoints
     def state(self) -> dict:

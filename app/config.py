@@ -1,0 +1,287 @@
+"""Run configuration: YAML presets, user files, overrides, strict validation.
+
+A configuration has five sections: scene, physics, time, render, run. Every key
+is declared below with its type, its default and what it accepts; an unknown
+key is an error that suggests the closest valid name. The presets in presets/
+state every key, so a preset run never depends on a default.
+"""
+from __future__ import annotations
+
+import copy
+import difflib
+import math
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import yaml
+
+from solver import scene as scenes
+from solver.errors import ConfigError
+from solver.params import METHODS, Params
+
+
+@dataclass(frozen=True)
+class Key:
+    kind: type | tuple  # float, int, str, bool
+    default: object
+    allowed: str = ""
+    check: object = None  # callable(value) -> bool
+    nullable: bool = False
+
+
+def _pos(v):
+    return v > 0
+
+
+def _nonneg(v):
+    return v >= 0
+
+
+def _choice(*opts):
+    return lambda v: v in opts
+
+
+COMMON_SCENE = {
+    "case": Key(str, "dambreak", "one of dambreak, tank_at_rest", _choice("dambreak", "tank_at_rest")),
+    "dim": Key(int, 2, "2 or 3", _choice(2, 3)),
+    "dx": Key(float, 0.004, "a particle spacing > 0 in metres", _pos),
+    "h_factor": Key(float, 1.3, "h / dx from 1.0 to 2.5 (physics.md 3.1: 1.3)", lambda v: 1.0 <= v <= 2.5),
+    "width_particles": Key(int, 4, "an integer >= 1 (3D only: particles across)", lambda v: v >= 1),
+}
+CASE_SCENE = {
+    "dambreak": {
+        "column_width": Key(float, 0.146, "a width > 0 in metres", _pos),
+        "column_height": Key(float, 0.292, "a height > 0 in metres", _pos),
+        "tank_length": Key(float, 0.584, "a length > 0 in metres", _pos),
+        "tank_height": Key(float, 0.584, "a height > 0 in metres", _pos),
+        "across": Key(str, "walls", "'walls' or 'periodic' (3D only)", _choice("walls", "periodic")),
+    },
+    "tank_at_rest": {
+        "depth": Key(float, 0.292, "a depth > 0 in metres", _pos),
+        "tank_length": Key(float, 0.584, "a length > 0 in metres", _pos),
+    },
+}
+SCHEMA = {
+    "physics": {
+        "method": Key(str, "present", f"one of {', '.join(METHODS)}", _choice(*METHODS)),
+        "cs": Key(float, 0.1, "a Smagorinsky constant from 0 to 1", lambda v: 0 <= v <= 1),
+        "delta": Key(str, "h", "'h' or 'dx' (the filter width)", _choice("h", "dx")),
+        "visc_mult": Key(float, None, "a multiplier > 0 of water's viscosity, or null for the method's default",
+                         _pos, nullable=True),
+        "xsph_eps": Key(float, 0.5, "a number from 0 to 1", lambda v: 0 <= v <= 1),
+        "div_v_term": Key(bool, True, "true or false"),
+        "c0": Key(float, None, "a speed of sound > 0 in m/s, or null for 10 max(U_max, sqrt(g H))", _pos,
+                  nullable=True),
+        "g": Key(float, 9.81, "gravity >= 0 in m/s^2", _nonneg),
+        "rho0": Key(float, 1000.0, "a density > 0 in kg/m^3", _pos),
+        "nu": Key(float, 1.0e-6, "a kinematic viscosity >= 0 in m^2/s", _nonneg),
+        "cfl": Key(float, 0.25, "a number in (0, 1]", lambda v: 0 < v <= 1),
+        "dt_fixed": Key(float, None, "a time step > 0 in s, or null for the adaptive one", _pos, nullable=True),
+    },
+    "time": {
+        "t_end": Key(float, 1.0, "an end time > 0 in s", _pos),
+        "frame_interval": Key(float, 0.02, "an interval > 0 in s", _pos),
+        "snapshot_interval": Key(float, 0.1, "an interval > 0 in s", _pos),
+    },
+    "render": {
+        "width": Key(int, 1280, "an image width from 64 to 8192 px", lambda v: 64 <= v <= 8192),
+        "height": Key(int, 720, "an image height from 64 to 8192 px", lambda v: 64 <= v <= 8192),
+        "vmax": Key(float, 3.0, "the top of the colour scale > 0 in m/s", _pos),
+        "radius_factor": Key(float, 0.6, "the disc radius / dx, from 0.2 to 2", lambda v: 0.2 <= v <= 2),
+    },
+    "run": {
+        "arch": Key(str, "cpu", "one of cpu, cuda, vulkan, metal, auto",
+                    _choice("cpu", "cuda", "vulkan", "metal", "auto")),
+        "precision": Key(str, "f32", "'f32' or 'f64'", _choice("f32", "f64")),
+        "threads": Key(int, None, "a CPU thread count >= 1, or null for all cores", lambda v: v >= 1, nullable=True),
+    },
+}
+SECTIONS = ("description", "scene", "physics", "time", "render", "run")
+
+
+def preset_names() -> list[str]:
+    return sorted(p.name[:-5] for p in resources.files("presets").iterdir() if p.name.endswith(".yaml"))
+
+
+def preset_text(name: str) -> str:
+    names = preset_names()
+    if name not in names:
+        raise ConfigError("--preset", name, f"one of {', '.join(names)}{_suggest(name, names)}")
+    return resources.files("presets").joinpath(name + ".yaml").read_text()
+
+
+def parse_yaml(text: str, source: str) -> dict:
+    try:
+        data = yaml.safe_load(text)
+    except yaml.MarkedYAMLError as e:
+        mark = e.problem_mark
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        raise ConfigError(source, "malformed YAML", f"valid YAML ({e.problem}{where})") from None
+    except yaml.YAMLError as e:
+        raise ConfigError(source, "malformed YAML", f"valid YAML ({e})") from None
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(source, type(data).__name__, "a mapping with sections " + ", ".join(SECTIONS))
+    return data
+
+
+def load_file(path: str) -> dict:
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError("--config", path, "an existing YAML file")
+    return parse_yaml(p.read_text(), str(path))
+
+
+def parse_override(item: str) -> tuple[list[str], object]:
+    """'physics.cs=0.2' -> (['physics', 'cs'], 0.2); the value is read as YAML."""
+    if "=" not in item:
+        raise ConfigError("--set", item, "key.sub=value, e.g. physics.cs=0.2")
+    key, raw = item.split("=", 1)
+    parts = [k for k in key.strip().split(".") if k]
+    if len(parts) != 2:
+        raise ConfigError("--set", item, "a section and a key, e.g. physics.cs=0.2")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError:
+        value = raw
+    return parts, value
+
+
+def resolve(preset: str | None = None, config_path: str | None = None, overrides=()) -> dict:
+    """Preset or file, then overrides, then defaults: a fully validated config dict."""
+    if preset is not None and config_path is not None:
+        raise ConfigError("--config", config_path, "either --preset or --config, not both")
+    if config_path is not None:
+        raw = load_file(config_path)
+    else:
+        name = preset or "dambreak"
+        raw = parse_yaml(preset_text(name), f"preset {name}")
+    raw = copy.deepcopy(raw)
+    for item in overrides:
+        if isinstance(item, str):
+            parts, value = parse_override(item)
+        else:
+            parts, value = item
+        section = raw.setdefault(parts[0], {})
+        if not isinstance(section, dict):
+            raise ConfigError(parts[0], section, "a mapping")
+        section[parts[1]] = value
+    return validate(raw)
+
+
+def validate(raw: dict) -> dict:
+    for sec in raw:
+        if sec not in SECTIONS:
+            raise ConfigError(str(sec), "unknown section", f"one of {', '.join(SECTIONS)}{_suggest(sec, SECTIONS)}")
+    out = {"description": str(raw.get("description", ""))}
+    scene_raw = raw.get("scene") or {}
+    if not isinstance(scene_raw, dict):
+        raise ConfigError("scene", scene_raw, "a mapping")
+    case = scene_raw.get("case", COMMON_SCENE["case"].default)
+    _check_value("scene.case", case, COMMON_SCENE["case"])
+    out["scene"] = _section("scene", scene_raw, {**COMMON_SCENE, **CASE_SCENE[case]})
+    for sec, keys in SCHEMA.items():
+        data = raw.get(sec) or {}
+        if not isinstance(data, dict):
+            raise ConfigError(sec, data, "a mapping")
+        out[sec] = _section(sec, data, keys)
+    _cross_checks(out)
+    return out
+
+
+def _section(name, data, keys):
+    res = {}
+    for k in data:
+        if k not in keys:
+            raise ConfigError(f"{name}.{k}", data[k], f"a known key of [{name}]: {', '.join(keys)}"
+                              f"{_suggest(str(k), keys)}")
+    for k, spec in keys.items():
+        v = data.get(k, spec.default)
+        res[k] = _check_value(f"{name}.{k}", v, spec)
+    return res
+
+
+def _check_value(key, v, spec: Key):
+    if v is None:
+        if spec.nullable:
+            return None
+        raise ConfigError(key, v, spec.allowed)
+    if spec.kind is float:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ConfigError(key, v, spec.allowed)
+        v = float(v)
+    elif spec.kind is int:
+        if isinstance(v, bool) or not (isinstance(v, int) or (isinstance(v, float) and v.is_integer())):
+            raise ConfigError(key, v, spec.allowed)
+        v = int(v)
+    elif spec.kind is bool:
+        if not isinstance(v, bool):
+            raise ConfigError(key, v, spec.allowed)
+    elif spec.kind is str:
+        if not isinstance(v, str):
+            raise ConfigError(key, v, spec.allowed)
+    if spec.check is not None and not spec.check(v):
+        raise ConfigError(key, v, spec.allowed)
+    return v
+
+
+def _cross_checks(cfg):
+    s, t = cfg["scene"], cfg["time"]
+    if s["case"] == "dambreak":
+        if s["column_width"] >= s["tank_length"]:
+            raise ConfigError("scene.column_width", s["column_width"],
+                              f"less than scene.tank_length = {s['tank_length']} m (the column must fit its tank)")
+        if s["column_height"] >= s["tank_height"]:
+            raise ConfigError("scene.column_height", s["column_height"],
+                              f"less than scene.tank_height = {s['tank_height']} m (the column must fit its tank)")
+        smallest = min(s["column_width"], s["column_height"])
+    else:
+        smallest = s["depth"]
+    if s["dx"] > smallest / 2:
+        raise ConfigError("scene.dx", s["dx"], f"at most {smallest / 2:.4g} m (two particles across the water)")
+    n_est = _particle_estimate(s)
+    if n_est > 20_000_000:
+        raise ConfigError("scene.dx", s["dx"], f"a spacing giving at most 20 million particles (about {n_est:.3g})")
+    for k in ("frame_interval", "snapshot_interval"):
+        if t[k] > t["t_end"]:
+            raise ConfigError(f"time.{k}", t[k], f"at most time.t_end = {t['t_end']} s")
+
+
+def _particle_estimate(s):
+    dx, dim = s["dx"], s["dim"]
+    if s["case"] == "dambreak":
+        area = s["column_width"] * s["column_height"]
+    else:
+        area = s["depth"] * s["tank_length"]
+    n2 = area / dx**2
+    return n2 * (s["width_particles"] if dim == 3 else 1)
+
+
+def _suggest(word, options) -> str:
+    close = difflib.get_close_matches(str(word), [str(o) for o in options], n=1, cutoff=0.5)
+    return f" (did you mean '{close[0]}'?)" if close else ""
+
+
+def build_scene(cfg: dict) -> scenes.Scene:
+    s, ph = cfg["scene"], cfg["physics"]
+    common = dict(dx=s["dx"], h_factor=s["h_factor"], dim=s["dim"], width_particles=s["width_particles"],
+                  c0=ph["c0"], g=ph["g"], rho0=ph["rho0"], nu=ph["nu"])
+    if s["case"] == "dambreak":
+        sc = scenes.dam_break(column_width=s["column_width"], column_height=s["column_height"],
+                              tank_length=s["tank_length"], tank_height=s["tank_height"], across=s["across"], **common)
+    else:
+        sc = scenes.tank_at_rest(depth=s["depth"], length=s["tank_length"], **common)
+    sc.validate()
+    return sc
+
+
+def build_params(cfg: dict) -> Params:
+    ph = cfg["physics"]
+    return Params(method=ph["method"], cs=ph["cs"], visc_mult=ph["visc_mult"], delta=ph["delta"],
+                  xsph_eps=ph["xsph_eps"], div_v_term=ph["div_v_term"], dt_fixed=ph["dt_fixed"], cfl=ph["cfl"])
+
+
+def dump(cfg: dict) -> str:
+    return yaml.safe_dump(cfg, sort_keys=False, default_flow_style=False)

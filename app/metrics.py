@@ -1,0 +1,111 @@
+"""Per-frame numbers of a snapshot (pure numpy, no Taichi).
+
+Conventions shared by front_x and column_height: positions are particle
+centres; a fluid edge is reported at the extreme centre plus half a particle
+spacing (EDGE_OFFSET dx), i.e. the edge of that particle's cell. The dam-break
+column (cell-centred lattice, solver.scene.lattice) then gives front_x = a and
+column_height = 2 a exactly at t = 0, matching Z(0) = H(0) = 1 of the
+experiment.
+
+Isolated droplets: the fluid is projected on the axis of interest (x for the
+front, y for the column height) and the sorted centres are walked from the
+wall; the first gap of more than GAP_FACTOR dx between consecutive centres ends
+the body of water, and whatever lies beyond (spray, droplets) is ignored.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+FLUID_KIND = 0  # solver.scene.FLUID (not imported: this module must not need the solver)
+GAP_FACTOR = 2.0  # a gap > 2 dx (twice the rest spacing) between centres ends the water body
+EDGE_OFFSET = 0.5  # edge = extreme centre + dx/2
+STRIP_FACTOR = 2.0  # column height: centres with x < x_wall + 2 dx
+X_AXIS, Y_AXIS = 0, 1  # y is the vertical axis in 2D and 3D scenes
+
+METRIC_COLUMNS = ["t", "step", "dt", "n_fluid", "front_x", "column_height",
+                  "kinetic_energy", "potential_energy", "max_density_error"]
+
+
+def _connected_extent(coord: np.ndarray, start: float, gap: float) -> float | None:
+    """Largest value reachable from `start` through sorted coord with steps <= gap, or None.
+
+    The walk is [start, c_0, c_1, ...] (c sorted); it stops before the first
+    step c_{k+1} - c_k > gap. None when c_0 - start > gap already.
+    """
+    c = np.sort(coord)
+    if c.size == 0 or c[0] - start > gap:
+        return None
+    jumps = np.flatnonzero(np.diff(c) > gap)
+    return float(c[jumps[0]] if jumps.size else c[-1])
+
+
+def front_x(x_fluid: np.ndarray, dx: float) -> float:
+    """Surge-front position x_f [m] = max connected x_centre + dx/2; nan without fluid.
+
+    The x centres of all fluid particles (the whole depth) are sorted and walked
+    from the leftmost one (the wall side); the first gap > GAP_FACTOR dx ends the
+    water body. Whole depth, not a near-bed strip: a droplet in the air above the
+    body lies inside its x range and cannot move the front, and no height window
+    has to be chosen that a thin or lifted tongue tip (or the run-up on the far
+    wall) could leave. O(N log N) (one sort).
+    """
+    xs = np.asarray(x_fluid, dtype=float)
+    xs = xs[:, X_AXIS] if xs.ndim == 2 else xs
+    if xs.size == 0:
+        return float("nan")
+    top = _connected_extent(xs, float(xs.min()), GAP_FACTOR * dx)
+    return top + EDGE_OFFSET * dx
+
+
+def column_height(x_fluid: np.ndarray, dx: float, x_wall: float = 0.0, y_bed: float = 0.0) -> float:
+    """Water height at the wall [m] = max connected y_centre + dx/2 in the strip x < x_wall + 2 dx.
+
+    The y centres in the strip are walked upward from the bed y_bed; the first
+    gap > GAP_FACTOR dx (the bed counts as the first point) ends the water, so
+    droplets above it, or a droplet on a dry wall, are ignored. 0.0 when the
+    strip holds no water connected to the bed; nan without fluid.
+    """
+    xs = np.asarray(x_fluid, dtype=float)
+    if xs.shape[0] == 0:
+        return float("nan")
+    ys = xs[xs[:, X_AXIS] < x_wall + STRIP_FACTOR * dx, Y_AXIS]
+    top = _connected_extent(ys, y_bed, GAP_FACTOR * dx)
+    return 0.0 if top is None else top + EDGE_OFFSET * dx
+
+
+def kinetic_energy(snap, mass: float) -> float:
+    """E_k = 1/2 m sum_fluid |v|^2 [J] (per metre of span in 2D)."""
+    v = snap.v[snap.kind == FLUID_KIND]
+    return 0.5 * mass * float(np.sum(v * v))
+
+
+def potential_energy(snap, mass: float, body_force) -> float:
+    """E_p = -m sum_fluid g . x [J], relative to the origin (y = 0 for gravity along -y)."""
+    x = snap.x[snap.kind == FLUID_KIND]
+    g = np.asarray(body_force, dtype=float)
+    return -mass * float(np.sum(x @ g))
+
+
+def max_density_error(snap, rho0: float) -> float:
+    """max_fluid |rho / rho0 - 1|; 0.0 without fluid."""
+    rho = snap.rho[snap.kind == FLUID_KIND]
+    return float(np.max(np.abs(rho / rho0 - 1.0))) if rho.size else 0.0
+
+
+def frame_metrics(snap, scene) -> dict:
+    """The METRIC_COLUMNS of one snapshot, SI units; front_x / column_height only for the dam break."""
+    fluid = snap.kind == FLUID_KIND
+    mass = scene.rho0 * scene.dx ** scene.dim
+    dambreak = scene.info.get("case") == "dambreak"
+    xf = snap.x[fluid]
+    return {
+        "t": float(snap.t),
+        "step": int(snap.step),
+        "dt": float(snap.dt),
+        "n_fluid": int(np.count_nonzero(fluid)),
+        "front_x": front_x(xf, scene.dx) if dambreak else None,
+        "column_height": column_height(xf, scene.dx) if dambreak else None,
+        "kinetic_energy": kinetic_energy(snap, mass),
+        "potential_energy": potential_energy(snap, mass, scene.body_force),
+        "max_density_error": max_density_error(snap, scene.rho0),
+    }

@@ -1,0 +1,38 @@
+description: "2D collapsing water column (Koshizuka et al. 1995; physics.md 5.2): a = 0.146 m, 2a high, tank 4a long"
+scene:
+  case: dambreak
+  dim: 2
+  dx: 0.00365            # a / 40: 3,200 fluid particles, 1 s in about a minute on 2 cores; the paper: 0.0073
+  h_factor: 1.3          # h / dx (physics.md 3.1)
+  column_width: 0.146    # a [m]
+  column_height: 0.292   # 2a [m]
+  tank_length: 0.584     # 4a [m]
+  tank_height: 0.584     # walls high enough not to be overtopped [m]
+  width_particles: 4     # 3D only
+  across: walls          # 3D only
+physics:
+  method: present        # sph | xsph | present
+  cs: 0.1                # Smagorinsky constant (physics.md 3.5)
+  delta: h               # filter width Delta: h or dx
+  visc_mult: null        # null: the method's default (sph, xsph: 100; present: 1)
+  xsph_eps: 0.5          # XSPH epsilon (Monaghan 1994)
+  div_v_term: true       # the present method's -v (div v) term (paper eq. 13)
+  c0: null               # null: 10 max(U_max, sqrt(g H)), U_max = sqrt(2 g H0) (physics.md 3.2)
+  g: 9.81
+  rho0: 1000.0
+  nu: 1.0e-6             # water [m^2/s]
+  cfl: 0.25              # acoustic time-step factor (physics.md 3.7)
+  dt_fixed: null         # null: adaptive time step
+time:
+  t_end: 1.0
+  frame_interval: 0.02   # frames at 0.1, 0.2, ... 1.0 s, the paper's instants
+  snapshot_interval: 0.1
+render:
+  width: 1280
+  height: 720
+  vmax: 3.0              # colour scale top [m/s]; sqrt(2 g 2a) = 2.4 m/s
+  radius_factor: 0.7     # disc radius / dx (0.7: discs cover the lattice)
+run:
+  arch: cpu
+  precision: f32
+  threads: null

@@ -1,0 +1,35 @@
+description: "Water at rest in the dam-break tank (physics.md 5.1): hydrostatic pressure, no drift"
+scene:
+  case: tank_at_rest
+  dim: 2
+  dx: 0.004
+  h_factor: 1.3
+  depth: 0.292           # H [m]
+  tank_length: 0.584     # [m]
+  width_particles: 4     # 3D only
+physics:
+  method: sph
+  cs: 0.1
+  delta: h
+  visc_mult: null
+  xsph_eps: 0.5
+  div_v_term: true
+  c0: null               # null: 10 sqrt(g H) (physics.md 3.2)
+  g: 9.81
+  rho0: 1000.0
+  nu: 1.0e-6
+  cfl: 0.25
+  dt_fixed: null
+time:
+  t_end: 2.0
+  frame_interval: 0.05
+  snapshot_interval: 0.5
+render:
+  width: 1280
+  height: 720
+  vmax: 0.1
+  radius_factor: 0.7
+run:
+  arch: cpu
+  precision: f32
+  threads: null

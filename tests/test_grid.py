@@ -1,0 +1,61 @@
+"""Neighbour grid: lists equal brute force (periodic axes with minimum image), wrap across periodic faces."""
+import numpy as np
+import pytest
+
+from solver import Params, Simulation
+from solver.scene import Scene
+
+
+def _random_scene(dim, periodic, n=600, seed=1):
+    rng = np.random.default_rng(seed)
+    L = np.array([0.20, 0.16, 0.12][:dim])
+    x = rng.uniform(0, 1, (n, dim)) * L
+    return Scene(name="random", dim=dim, dx=0.01, h=0.013, x=x, v=np.zeros_like(x), rho=np.full(n, 1000.0),
+                 kind=np.zeros(n, np.int8), box_lo=(0.0,) * dim, box_hi=tuple(L), periodic=tuple(periodic),
+                 body_force=(0.0,) * dim, c0=10.0)
+
+
+def _brute(x, L, periodic, radius):
+    d = x[:, None, :] - x[None, :, :]
+    for k, p in enumerate(periodic):
+        if p:
+            d[..., k] -= L[k] * np.round(d[..., k] / L[k])
+    r2 = (d**2).sum(-1)
+    np.fill_diagonal(r2, np.inf)
+    return [np.flatnonzero(row < radius**2) for row in r2]
+
+
+@pytest.mark.parametrize("dim,periodic", [(2, (False, False)), (2, (True, False)), (2, (True, True)),
+                                          (2, (False, True)), (3, (True, False, True)), (3, (False, False, False))])
+def test_neighbours_equal_brute_force(dim, periodic):
+    sc = _random_scene(dim, periodic)
+    sim = Simulation(sc, Params(method="sph"))
+    got = sim.neighbour_lists()
+    x = sim.snapshot().x.astype(np.float64)
+    ref = _brute(x, np.asarray(sc.box_hi), periodic, 2 * sc.h)
+    # pairs at exactly 2h up to f32 round-off may differ; there are none at this density with this seed
+    assert all(np.array_equal(a, b) for a, b in zip(got, ref))
+    assert sum(len(a) for a in got) > 5 * len(got)  # a dense enough test
+
+
+def test_particles_crossing_periodic_face_keep_their_neighbours():
+    """A lattice drifting at uniform velocity: every particle wraps across x = L and y = L,
+    count and mass are unchanged and each particle's neighbours equal those of the unwrapped lattice."""
+    from solver.scene import periodic_box
+    sc = periodic_box((12, 10), dx=0.01, velocity=lambda x: np.tile([3.0, 1.0], (len(x), 1)))
+    sim = Simulation(sc, Params(method="sph", visc_mult=1.0))
+    before = sim.neighbour_lists()
+    x0 = sim.snapshot().x.copy()
+    L = np.array(sc.box_hi)
+    sim.advance_to(0.05)  # 15 cm in x: more than the box, so every particle crossed
+    s = sim.snapshot()
+    assert len(s.x) == sc.n
+    assert np.all((s.x >= 0) & (s.x < L))
+    shift = np.array([3.0, 1.0]) * sim.t
+    unwrapped = np.mod(x0 + shift, L)
+    d = s.x - unwrapped
+    d -= L * np.round(d / L)
+    assert np.abs(d).max() < 1e-4 * sc.dx * 100
+    after = sim.neighbour_lists()
+    assert all(np.array_equal(a, b) for a, b in zip(before, after))
+    assert np.allclose(s.rho, 1000.0, rtol=1e-5)

@@ -1,0 +1,192 @@
+"""Simulation: strain rate, momentum, live parameter changes, XSPH, the reused gradient, divergence."""
+import numpy as np
+import pytest
+
+from solver import DivergenceError, Params, Simulation, scene
+from solver import kernel as K
+from solver.errors import ConfigError
+from solver.scene import FLUID, Scene, lattice
+
+
+def shear_scene(gamma=2.0, nx=24, ny=30, dx=0.01):
+    """u = gamma y on a lattice, periodic in x, open in y, no body force."""
+    x = lattice((0.0, 0.0), (nx, ny), dx)
+    v = np.zeros_like(x)
+    v[:, 0] = gamma * x[:, 1]
+    return Scene(name="shear", dim=2, dx=dx, h=1.3 * dx, x=x, v=v, rho=np.full(len(x), 1000.0),
+                 kind=np.zeros(len(x), np.int8), box_lo=(0.0, -0.05), box_hi=(nx * dx, ny * dx + 0.05),
+                 periodic=(True, False), body_force=(0.0, 0.0), c0=10.0)
+
+
+def random_box(seed=3, n=(16, 14), u=0.1):
+    rng = np.random.default_rng(seed)
+    return scene.periodic_box(n, dx=0.01, jitter=0.1, seed=seed,
+                              velocity=lambda x: u * rng.standard_normal(x.shape))
+
+
+def test_shear_strain_rate_and_eddy_viscosity():
+    """physics.md 3.5: |S| = gamma and nu_t = (C_S h)^2 gamma for u = gamma y, away from the free edges."""
+    gamma, cs = 2.0, 0.1
+    sc = shear_scene(gamma)
+    sim = Simulation(sc, Params(method="present", cs=cs))
+    s = sim.snapshot()
+    y = s.x[:, 1]
+    inner = (y > 2 * sc.h + 0.5 * sc.dx) & (y < 0.30 - 2 * sc.h - 0.5 * sc.dx)
+    G = s.grad_v[inner]
+    S = 0.5 * (G + G.transpose(0, 2, 1))
+    mag = np.sqrt(2 * (S * S).sum(axis=(1, 2)))
+    assert np.abs(mag / gamma - 1).max() < 0.02
+    assert np.abs(G[:, 0, 1] / gamma - 1).max() < 0.02  # du/dy
+    assert np.abs(s.nu_t[inner] / ((cs * sc.h) ** 2 * gamma) - 1).max() < 0.02
+    # sph and xsph carry no eddy viscosity
+    sim.set_method("sph")
+    assert np.all(sim.snapshot().nu_t == 0.0)
+
+
+@pytest.mark.parametrize("method", ["sph", "xsph", "present"])
+def test_pair_forces_conserve_momentum(method):
+    """Fully periodic, no gravity: total momentum is constant (pressure, laminar and SPS pair terms are
+    antisymmetric). The present method's -v div v term is not a pair term and is tested apart."""
+    sc = random_box()
+    sim = Simulation(sc, Params(method=method, visc_mult=100.0, div_v_term=False))
+    m = sc.mass
+    s0 = sim.snapshot()
+    P0 = m * s0.v.astype(float).sum(0)
+    scale = m * np.abs(s0.v).sum()
+    for _ in range(60):
+        sim.step()
+    P = m * sim.snapshot().v.astype(float).sum(0)
+    assert np.linalg.norm(P - P0) / scale < 1e-5
+    # and it moved: the test is not trivially passing
+    assert np.abs(sim.snapshot().v - s0.v).max() > 1e-4
+
+
+def test_present_div_v_term_is_minus_v_div_v():
+    """a(with term) - a(without) = -v_a (div v)_a = v_a (drho/dt)_a / rho_a (physics.md 3.4)."""
+    sc = random_box(seed=5)
+    sim = Simulation(sc, Params(method="present"))
+    a_on = sim.evaluate_acceleration()
+    sim.params.div_v_term = False
+    a_off = sim.evaluate_acceleration()
+    s = sim.snapshot()
+    div_v = np.trace(s.grad_v, axis1=1, axis2=2)  # uniform density: D/rho = -trace(grad v)
+    expected = -s.v * div_v[:, None]
+    assert np.allclose(a_on - a_off, expected, atol=1e-3 * np.abs(expected).max())
+    assert np.abs(expected).max() > 0.1
+
+
+def test_cs_and_method_changes_act_at_the_next_step():
+    """The SPS acceleration scales with C_S^2; a method switch changes the next step's accelerations."""
+    sc = random_box(seed=7)
+    sim = Simulation(sc, Params(method="present", visc_mult=1.0, div_v_term=False))
+    a = {}
+    for cs in (0.0, 0.1, 0.2):
+        sim.params.cs = cs
+        a[cs] = sim.evaluate_acceleration()
+    d1, d2 = a[0.1] - a[0.0], a[0.2] - a[0.0]
+    assert np.abs(d1).max() > 1e-3
+    assert np.allclose(d2, 4.0 * d1, rtol=1e-3, atol=1e-3 * np.abs(d2).max())
+    # a running simulation picks the change up at its next step
+    sim.params.cs = 0.1
+    sim.step()
+    sim.params.cs = 0.2
+    expected = sim.evaluate_acceleration()
+    sim.step()
+    assert np.allclose(sim.snapshot().acc, expected, rtol=1e-6, atol=1e-6 * np.abs(expected).max())
+    # switching to sph: no SPS, its default 100 x viscosity
+    sim.set_method("sph")
+    sim.params.visc_mult = None
+    a_sph = sim.evaluate_acceleration()
+    sim.params.visc_mult = 100.0
+    assert np.array_equal(a_sph, sim.evaluate_acceleration())
+    sim.set_method("present")
+    sim.params.cs = 0.0
+    assert np.allclose(a_sph, sim.evaluate_acceleration(), rtol=1e-5, atol=1e-6 * np.abs(a_sph).max())
+
+
+def test_xsph_moves_particles_with_the_smoothed_velocity():
+    """x^{n+1} - x^n = dt (v^{n+1} + eps sum_b m_b/rho_ab (v_b - v_a) W_ab) with the new velocities."""
+    sc = random_box(seed=11)
+    sims = {m: Simulation(sc, Params(method=m, visc_mult=100.0)) for m in ("sph", "xsph")}
+    dt = 1e-4
+    before = sims["sph"].snapshot()
+    after = {}
+    for m, sim in sims.items():
+        sim.params.dt_fixed = dt
+        sim.step()
+        after[m] = sim.snapshot()
+    assert np.array_equal(after["sph"].v, after["xsph"].v)  # XSPH leaves the momentum equation alone
+    v1, x0, rho = after["sph"].v.astype(float), before.x.astype(float), before.rho.astype(float)
+    L = np.asarray(sc.box_hi)
+    d = x0[:, None, :] - x0[None, :, :]
+    d -= L * np.round(d / L)
+    W = K.w_np(np.linalg.norm(d, axis=-1), sc.h, 2)
+    np.fill_diagonal(W, 0.0)
+    rho_ab = 0.5 * (rho[:, None] + rho[None, :])
+    corr = ((sc.mass / rho_ab * W)[:, :, None] * (v1[None, :, :] - v1[:, None, :])).sum(1)
+    dx_sph = after["sph"].x - x0
+    dx_xsph = after["xsph"].x - x0
+    for arr in (dx_sph, dx_xsph):
+        arr -= L * np.round(arr / L)
+    ulp = 4 * np.finfo(np.float32).eps * L.max()  # positions are f32: a few ulps of the box size
+    assert np.allclose(dx_sph, dt * v1, atol=ulp)
+    assert np.allclose(dx_xsph - dx_sph, dt * 0.5 * corr, atol=ulp)
+    assert dt * 0.5 * np.abs(corr).max() > 50 * ulp
+
+
+def test_reused_velocity_gradient_matches_the_same_step_one():
+    """The SPS stress of step n+1 uses grad v from v^{n+1} at r^n; check it against grad v at r^{n+1}."""
+    sc = scene.dam_break(0.008)
+    sim = Simulation(sc, Params(method="present"))
+    sim.advance_to(0.15)
+    stored = sim.snapshot().grad_v
+    fresh = sim.fresh_velocity_gradient()
+    f = sc.kind == FLUID
+    num = np.linalg.norm((stored - fresh)[f], axis=(1, 2))
+    den = np.linalg.norm(fresh[f], axis=(1, 2))
+    assert np.sqrt((num**2).mean()) / np.sqrt((den**2).mean()) < 0.01
+
+
+def test_divergence_is_a_typed_error_and_keeps_the_last_good_state():
+    sc = scene.dam_break(0.008)
+    sim = Simulation(sc, Params(method="sph"))
+    sim.step()
+    sim.params.dt_fixed = 30 * sim.dt_cfl  # far beyond the acoustic limit
+    with pytest.raises(DivergenceError) as err:
+        for _ in range(500):
+            t_before, step_before = sim.t, sim.step_count
+            sim.step()
+    e = err.value
+    assert e.step == step_before + 1 and e.t > t_before
+    assert "diverged at t =" in str(e) and e.quantity in ("position", "max |rho/rho0 - 1|", "fluid state",
+                                                          "max |a|", "max |v|", "dt")
+    s = sim.snapshot()
+    assert s.t == t_before and s.step == step_before
+    assert np.all(np.isfinite(s.x)) and np.all(np.isfinite(s.v))
+
+
+def test_particle_leaving_a_closed_domain_is_a_divergence():
+    x = lattice((0.0, 0.0), (8, 8), 0.01)
+    v = np.zeros_like(x)
+    v[5] = (0.0, 400.0)  # one particle shot upwards out of the box
+    sc = Scene(name="box", dim=2, dx=0.01, h=0.013, x=x, v=v, rho=np.full(len(x), 1000.0),
+               kind=np.zeros(len(x), np.int8), box_lo=(0.0, 0.0), box_hi=(0.08, 0.09), periodic=(False, False),
+               body_force=(0.0, 0.0), c0=10.0)
+    sim = Simulation(sc, Params(method="sph", dt_fixed=1e-4))
+    with pytest.raises(DivergenceError) as err:
+        sim.advance_to(0.01)
+    assert err.value.quantity == "position" and "particle 5 " in str(err.value)
+
+
+def test_bad_parameters_are_rejected_by_name():
+    with pytest.raises(ConfigError, match="method = 'lbm'"):
+        Params(method="lbm")
+    with pytest.raises(ConfigError, match="cs = -0.1"):
+        Params(cs=-0.1)
+    p = Params()
+    p.visc_mult = 0.0
+    with pytest.raises(ConfigError, match="visc_mult"):
+        p.validate()
+    with pytest.raises(ConfigError, match="periodic"):
+        sc = scene.periodic_box((4, 10), dx=0.01)
+        Simulation(sc, Params())
