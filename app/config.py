@@ -228,7 +228,7 @@ def _check_value(key, v, spec: Key):
 
 
 def _cross_checks(cfg):
-    s, t = cfg["scene"], cfg["time"]
+    s = cfg["scene"]
     if s["case"] == "dambreak":
         if s["column_width"] >= s["tank_length"]:
             raise ConfigError("scene.column_width", s["column_width"],
@@ -244,9 +244,6 @@ def _cross_checks(cfg):
     n_est = _particle_estimate(s)
     if n_est > 20_000_000:
         raise ConfigError("scene.dx", s["dx"], f"a spacing giving at most 20 million particles (about {n_est:.3g})")
-    for k in ("frame_interval", "snapshot_interval"):
-        if t[k] > t["t_end"]:
-            raise ConfigError(f"time.{k}", t[k], f"at most time.t_end = {t['t_end']} s")
 
 
 def _particle_estimate(s):

@@ -178,7 +178,7 @@ class HeadlessRun:
     def run(self) -> int:
         cfg = self.cfg
         self.t_wall0 = time.perf_counter()
-        backend.init(cfg["run"]["arch"], cfg["run"]["precision"], cfg["run"]["threads"])
+        backend.use(cfg["run"]["arch"], cfg["run"]["precision"], cfg["run"]["threads"])
         self.scene = cfgmod.build_scene(cfg)
         self.sim = sim = Simulation(self.scene, cfgmod.build_params(cfg))
         from .render import FrameRenderer

@@ -52,7 +52,16 @@ def _resolve(arch: str) -> str:
 
 def _current_arch_name() -> str:
     from taichi.lang import impl
-    return str(impl.current_cfg().arch).split(".")[-1]
+    name = str(impl.current_cfg().arch).split(".")[-1]
+    return "cpu" if name in ("x64", "arm64") else name
+
+
+def use(arch: str = "cpu", precision: str = "f32", threads: int | None = None) -> str:
+    """init() unless Taichi already runs with these settings (a re-init would drop every live field)."""
+    if is_initialised() and _state["precision"] == precision and _state["threads"] == threads and (
+            arch == _state["arch"] or (arch == "auto" and _state["arch"] == _resolve("auto"))):
+        return _state["arch"]
+    return init(arch, precision, threads)
 
 
 def is_initialised() -> bool:

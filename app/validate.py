@@ -1,0 +1,518 @@
+"""Dam-break validation against Martin & Moyce (1952) (physics.md 5.2).
+
+    sph-app validate dambreak [--methods sph,xsph,present] [--dx 0.0073 --dx 0.005 ...]
+                              [--t-end 1.0] [--sample-dt 0.005] [--set KEY.SUB=VALUE ...]
+                              --out DIR [--quiet] [--overwrite]
+
+For each method (with its default viscosity multiplier: sph and xsph 100 x water,
+present 1 x) and each particle spacing dx, the preset's scene is run to t_end; the
+surge front x_f and the residual column height at the left wall (app.metrics) are
+sampled every sample_dt of physical time and compared with Tables 2 and 6 of
+Martin & Moyce (app.reference): RMS in Z = x_f / a over the experiment points with
+Z <= 4 inside the simulated time range, the best-fit time shift in T = t sqrt(2g/a)
+and the RMS after it; the same for H = y / 2a against tau = t sqrt(g/a) (tau <= 4.2).
+Snapshots at t = 0.1, 0.2, ..., 1.0 s are rendered as the paper's figure panels.
+
+Output folder:
+    validation.csv              one row per run (CSV_COLUMNS)
+    validation.json             the same, plus the time series and the settings
+    front.png, height.png       Z(T) and H(tau): experiment as markers, runs as lines
+    convergence.png             rms_Z against dx per method (with >= 3 distinct dx)
+    panels_<method>.png         2 x 5 tiles t = 0.1 ... 1.0 s at the finest dx
+    panels_<method>_dx<mm>mm.png   the same for every dx
+The tables and plots are rewritten after every run, so a long validation can be
+watched (and an interrupted one keeps the runs it finished).
+
+A run that diverges (solver.DivergenceError) is recorded with status "diverged" and
+the series up to the last good step; the others go on. Exit status: 0, 2 for bad
+input (one line on stderr), 3 when a run diverged (all files still written), 130
+on Ctrl-C.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from solver.errors import ConfigError
+
+EXIT_OK, EXIT_CONFIG, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 2, 3, 130
+DEFAULT_METHODS = ("sph", "xsph", "present")
+DEFAULT_DXS = (0.00365,)
+SNAPSHOT_TIMES = tuple(round(0.1 * k, 10) for k in range(1, 11))  # the paper's figures 2 to 6
+PANEL_TILE = (440, 380)  # width, height of one tile in px (the tank is square, plus the colour bar)
+PANEL_GRID = (2, 5)  # rows, columns
+PANEL_HEADER_PX = 34
+CSV_COLUMNS = ["method", "dx", "n_fluid", "status", "rms_Z", "shift_T", "rms_Z_shifted", "rms_H", "shift_tau",
+               "rms_H_shifted", "wall_s", "steps"]
+OUR_FILES = ("validation.csv", "validation.json", "front.png", "height.png", "convergence.png", "panels_")
+METHOD_COLOURS = {"sph": "tab:red", "xsph": "tab:blue", "present": "tab:green"}
+DX_STYLES = ("-", "--", ":", "-.")
+TIME_EPS = 1e-9
+
+
+# ---------------------------------------------------------------- numbers of one run
+
+def summarize(t, front_x, column_height, a: float, g: float) -> dict:
+    """Error metrics of one run's series (SI units) against Martin & Moyce.
+
+    rms_Z / shift_T / rms_Z_shifted / n_Z from app.reference.compare_front (Z <= 4),
+    rms_H / shift_tau / rms_H_shifted / n_H from compare_height (tau <= 4.2).
+    """
+    from .reference import compare_front, compare_height
+    f = compare_front(t, front_x, a, g)
+    h = compare_height(t, column_height, a, g)
+    return {"rms_Z": f["rms"], "shift_T": f["shift"], "rms_Z_shifted": f["rms_shifted"], "n_Z": f["n_points"],
+            "n_Z_shifted": f["n_points_shifted"], "rms_H": h["rms"], "shift_tau": h["shift"],
+            "rms_H_shifted": h["rms_shifted"], "n_H": h["n_points"], "n_H_shifted": h["n_points_shifted"]}
+
+
+def sample_times(t_end: float, sample_dt: float) -> list[float]:
+    """0, sample_dt, 2 sample_dt, ... up to t_end (t_end included), merged with SNAPSHOT_TIMES <= t_end."""
+    n = int(math.floor(t_end / sample_dt + 1e-9))
+    ts = [k * sample_dt for k in range(n + 1)]
+    if t_end - ts[-1] > TIME_EPS * max(1.0, t_end):
+        ts.append(t_end)
+    for s in SNAPSHOT_TIMES:
+        if s <= t_end + TIME_EPS:
+            ts = [u for u in ts if abs(u - s) > 1e-7] + [s]  # the snapshot instant exactly
+    return sorted(ts)
+
+
+def _run_config(preset: str, method: str, dx: float, overrides) -> dict:
+    from . import config
+    ov = list(overrides) + [(["physics", "method"], method), (["physics", "visc_mult"], None),
+                            (["scene", "dx"], float(dx))]
+    cfg = config.resolve(preset, overrides=ov)
+    if cfg["scene"]["case"] != "dambreak":
+        raise ConfigError("preset", preset, "a dam-break preset (scene.case = dambreak), e.g. dambreak")
+    return cfg
+
+
+def _ensure_backend(cfg: dict) -> None:
+    from solver import backend
+    r = cfg["run"]
+    if not backend.is_initialised():
+        backend.init(r["arch"], r["precision"], r["threads"])
+
+
+def run_one(cfg: dict, t_end: float, sample_dt: float, quiet: bool = True) -> dict:
+    """One simulation; returns the run record (series, snapshots at SNAPSHOT_TIMES, counts, status)."""
+    from solver import DivergenceError, Simulation
+
+    from . import config
+    from .metrics import column_height, front_x
+
+    _ensure_backend(cfg)
+    scene = config.build_scene(cfg)
+    params = config.build_params(cfg)
+    method, dx = params.method, float(scene.dx)
+    a, g = float(scene.info["column_width"]), float(scene.info["g"])
+    L = float(scene.info["tank_length"])
+    t0 = time.perf_counter()
+    sim = Simulation(scene, params)
+    fluid_sorted = None
+    series = {"t": [], "front_x": [], "column_height": [], "runup": []}
+    snaps = {}
+
+    def sample():
+        nonlocal fluid_sorted
+        x = sim.x.to_numpy()[: sim.n]
+        kind = sim.kind.to_numpy()[: sim.n]
+        xf = x[kind == 0].astype(np.float64)
+        series["t"].append(float(sim.t))
+        series["front_x"].append(front_x(xf, dx))
+        series["column_height"].append(column_height(xf, dx))
+        # run-up on the far wall: the column height of the mirrored fluid
+        mirrored = xf.copy()
+        mirrored[:, 0] = L - mirrored[:, 0]
+        series["runup"].append(column_height(mirrored, dx))
+
+    status, message = "completed", ""
+    times = sample_times(t_end, sample_dt)
+    try:
+        sample()
+        for tk in times[1:]:
+            sim.advance_to(tk)
+            sample()
+            for ts in SNAPSHOT_TIMES:
+                if abs(ts - tk) <= 1e-7:
+                    snaps[ts] = _light_snapshot(sim.snapshot())
+    except DivergenceError as e:
+        status, message = "diverged", str(e)
+    wall = time.perf_counter() - t0
+    rec = {"method": method, "dx": dx, "n_fluid": int(scene.n_fluid), "n_particles": int(scene.n),
+           "status": status, "message": message, "t_reached": float(sim.t), "wall_s": wall,
+           "steps": int(sim.step_count), "compile_s": float(sim.compile_time),
+           "visc_mult": float(params.effective_visc_mult), "cs": float(params.cs), "c0": float(scene.c0),
+           "a": a, "g": g, "series": series, "runup_max": _nanmax(series["runup"])}
+    rec.update(summarize(series["t"], series["front_x"], series["column_height"], a, g))
+    rec["_snaps"] = snaps
+    rec["_scene"] = scene
+    rec["_render"] = cfg["render"]
+    del sim
+    return rec
+
+
+def _light_snapshot(snap):
+    """Only what the renderer needs (x, v, kind, t, params)."""
+    from types import SimpleNamespace
+    return SimpleNamespace(t=float(snap.t), x=snap.x.copy(), v=snap.v.copy(), kind=snap.kind.copy(),
+                           params=dict(snap.params))
+
+
+def _nanmax(vals) -> float:
+    arr = np.asarray(vals, dtype=float)
+    return float(np.nanmax(arr)) if arr.size and np.isfinite(arr).any() else float("nan")
+
+
+# ---------------------------------------------------------------- the whole validation
+
+def run_validation(methods=DEFAULT_METHODS, dxs=DEFAULT_DXS, out_dir="validation", t_end: float = 1.0,
+                   sample_dt: float = 0.005, quiet: bool = False, preset: str = "dambreak", overrides=()) -> dict:
+    """Run every method x dx, write the tables, plots and panels into out_dir; returns the results dict.
+
+    overrides: extra config overrides (('section.key=value' strings or (['section', 'key'], value)) applied
+    before the method and dx. Raises ConfigError for bad input before any run starts.
+    """
+    methods = _check_methods(methods)
+    dxs = _check_dxs(dxs)
+    _check_positive("--t-end", t_end)
+    _check_positive("--sample-dt", sample_dt)
+    if sample_dt > t_end:
+        raise ConfigError("--sample-dt", sample_dt, f"at most --t-end = {t_end} s")
+    cfgs = [(m, dx, _run_config(preset, m, dx, overrides)) for dx in dxs for m in methods]  # all checked first
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ConfigError("--out", str(out), "a folder (this is a file)")
+    out.mkdir(parents=True, exist_ok=True)
+
+    results = {"preset": preset, "methods": list(methods), "dxs": list(dxs), "t_end": t_end,
+               "sample_dt": sample_dt, "overrides": [_ov_text(o) for o in overrides],
+               "snapshot_times": [s for s in SNAPSHOT_TIMES if s <= t_end + TIME_EPS], "runs": []}
+    from .reference import CITATION
+    results["experiment"] = CITATION
+    for i, (m, dx, cfg) in enumerate(cfgs):
+        if not quiet:
+            print(f"validate: [{i + 1}/{len(cfgs)}] {m} dx = {dx:g} m ...", file=sys.stderr, flush=True)
+        rec = run_one(cfg, t_end, sample_dt)
+        _write_panels(out, rec, finest=(dx == min(dxs)), t_end=t_end)
+        rec.pop("_snaps"), rec.pop("_scene"), rec.pop("_render")
+        results["runs"].append(rec)
+        write_outputs(out, results)
+        if not quiet:
+            extra = f"; {rec['message']}" if rec["status"] != "completed" else ""
+            print(f"validate: [{i + 1}/{len(cfgs)}] {m} dx = {dx:g} m, {rec['n_fluid']} fluid: {rec['status']} at "
+                  f"t = {rec['t_reached']:.3f} s, {rec['steps']} steps, {rec['wall_s']:.1f} s wall; "
+                  f"rms Z = {rec['rms_Z']:.3f} (shift T {rec['shift_T']:+.3f}: {rec['rms_Z_shifted']:.3f}), "
+                  f"rms H = {rec['rms_H']:.3f}{extra}", file=sys.stderr, flush=True)
+    return results
+
+
+def _ov_text(o) -> str:
+    return o if isinstance(o, str) else f"{'.'.join(o[0])}={o[1]}"
+
+
+def _check_methods(methods) -> tuple:
+    from solver.params import METHODS
+    if isinstance(methods, str):
+        methods = [m.strip() for m in methods.split(",")]
+    methods = tuple(methods)
+    if not methods:
+        raise ConfigError("--methods", "", f"a comma-separated list of {', '.join(METHODS)}")
+    for m in methods:
+        if m not in METHODS:
+            raise ConfigError("--methods", m, f"a comma-separated list of {', '.join(METHODS)}")
+    if len(set(methods)) != len(methods):
+        raise ConfigError("--methods", ",".join(methods), "each method at most once")
+    return methods
+
+
+def _check_dxs(dxs) -> tuple:
+    if isinstance(dxs, (int, float)):
+        dxs = (dxs,)
+    dxs = tuple(dxs)
+    if not dxs:
+        raise ConfigError("--dx", "", "at least one particle spacing > 0 in metres")
+    out = []
+    for d in dxs:
+        _check_positive("--dx", d, "a particle spacing > 0 in metres")
+        if any(abs(d - e) <= 1e-12 for e in out):
+            raise ConfigError("--dx", d, "each spacing at most once")
+        out.append(float(d))
+    return tuple(out)
+
+
+def _check_positive(key, v, allowed="a number > 0"):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+        raise ConfigError(key, v, allowed)
+
+
+# ---------------------------------------------------------------- files
+
+def _json_clean(o):
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if isinstance(o, dict):
+        return {k: _json_clean(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_json_clean(v) for v in o]
+    if isinstance(o, np.generic):
+        return _json_clean(o.item())
+    return o
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return "" if not math.isfinite(v) else f"{v:.6g}"
+    return v
+
+
+def write_outputs(out: Path, results: dict) -> None:
+    """validation.csv, validation.json, front.png, height.png and (>= 3 dx) convergence.png."""
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=CSV_COLUMNS, lineterminator="\n")
+    w.writeheader()
+    for r in results["runs"]:
+        w.writerow({k: _fmt(r[k]) for k in CSV_COLUMNS})
+    _atomic_text(out / "validation.csv", buf.getvalue())
+    _atomic_text(out / "validation.json", json.dumps(_json_clean(results), indent=1) + "\n")
+    plot_front(out / "front.png", results["runs"])
+    plot_height(out / "height.png", results["runs"])
+    if len({r["dx"] for r in results["runs"]}) >= 3:
+        plot_convergence(out / "convergence.png", results["runs"])
+
+
+def _pyplot():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _styles(runs):
+    dxs = sorted({r["dx"] for r in runs}, reverse=True)
+    return {r["dx"]: DX_STYLES[dxs.index(r["dx"]) % len(DX_STYLES)] for r in runs}
+
+
+def _res_title(runs) -> str:
+    dxs = sorted({r["dx"] for r in runs}, reverse=True)
+    return ", ".join(f"{1000 * d:g}" for d in dxs) + " mm"
+
+
+def _save(fig, path: Path):
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.png")
+    fig.savefig(tmp, dpi=110)
+    os.replace(tmp, path)
+
+
+def plot_front(path: Path, runs) -> None:
+    from .reference import load_front, to_front_nondim
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7.5, 5.0))
+    te, ze = load_front()
+    ax.plot(te, ze, "ko", mfc="none", ms=6, label="Martin & Moyce 1952 (Table 2)")
+    sty = _styles(runs)
+    for r in runs:
+        T, Z = to_front_nondim(r["series"]["t"], r["series"]["front_x"], r["a"], r["g"])
+        lab = f"{r['method']}  dx = {1000 * r['dx']:g} mm" + ("  (diverged)" if r["status"] == "diverged" else "")
+        ax.plot(T, Z, sty[r["dx"]], color=METHOD_COLOURS.get(r["method"], None), lw=1.4, label=lab)
+    ax.axhline(4.0, color="0.6", lw=0.8, ls=":")
+    ax.set_xlim(0, 4.5)
+    ax.set_ylim(0.8, 4.3)
+    ax.set_xlabel("T = t sqrt(2g/a)")
+    ax.set_ylabel("Z = x_front / a")
+    ax.set_title(f"Dam break: surge front (dx = {_res_title(runs)}; far wall Z = 4)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
+def plot_height(path: Path, runs) -> None:
+    from .reference import TAU_MAX, load_height, to_height_nondim
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7.5, 5.0))
+    te, he = load_height()
+    ax.plot(te, he, "ko", mfc="none", ms=6, label="Martin & Moyce 1952 (Table 6)")
+    sty = _styles(runs)
+    for r in runs:
+        tau, H = to_height_nondim(r["series"]["t"], r["series"]["column_height"], r["a"], r["g"])
+        lab = f"{r['method']}  dx = {1000 * r['dx']:g} mm" + ("  (diverged)" if r["status"] == "diverged" else "")
+        ax.plot(tau, H, sty[r["dx"]], color=METHOD_COLOURS.get(r["method"], None), lw=1.4, label=lab)
+    ax.axvline(TAU_MAX, color="0.6", lw=0.8, ls=":")
+    ax.text(TAU_MAX + 0.05, 0.95, "RMS up to here", fontsize=8, color="0.4", va="top")
+    ax.set_xlim(0, 8.5)
+    ax.set_ylim(0, 1.05)
+    ax.set_xlabel("tau = t sqrt(g/a)")
+    ax.set_ylabel("H = y_top / 2a  (at the left wall)")
+    ax.set_title(f"Dam break: residual column height (dx = {_res_title(runs)})")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper right")
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
+def plot_convergence(path: Path, runs) -> None:
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    for m in dict.fromkeys(r["method"] for r in runs):
+        rs = sorted((r for r in runs if r["method"] == m), key=lambda r: r["dx"])
+        dx = [1000 * r["dx"] for r in rs]
+        c = METHOD_COLOURS.get(m, None)
+        ax.plot(dx, [r["rms_Z"] for r in rs], "o-", color=c, label=f"{m}: rms Z")
+        ax.plot(dx, [r["rms_Z_shifted"] for r in rs], "s--", color=c, mfc="none", label=f"{m}: rms Z after time shift")
+    ax.set_xscale("log")
+    ax.set_xlabel("dx [mm]")
+    ax.set_ylabel("RMS of Z - Z_exp")
+    ax.set_title(f"Surge-front error against particle spacing (dx = {_res_title(runs)})")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
+def _write_panels(out: Path, rec: dict, finest: bool, t_end: float) -> None:
+    img = render_panels(rec, t_end)
+    from .render import write_png
+    write_png(out / f"panels_{rec['method']}_dx{1000 * rec['dx']:g}mm.png", img)
+    if finest:
+        write_png(out / f"panels_{rec['method']}.png", img)
+
+
+def render_panels(rec: dict, t_end: float) -> np.ndarray:
+    """The SNAPSHOT_TIMES tiles of one run in a PANEL_GRID, with a one-line header; (H, W, 3) uint8."""
+    from PIL import Image, ImageDraw
+
+    from .headless import view_box
+    from .render import FrameRenderer, _font
+    scene, r = rec["_scene"], rec["_render"]
+    lo, hi = view_box(scene)
+    tw, th = PANEL_TILE
+    rows, cols = PANEL_GRID
+    ren = FrameRenderer(tw, th, lo, hi, scene.dim, r["radius_factor"] * scene.dx, r["vmax"])
+    tiles = []
+    for ts in SNAPSHOT_TIMES:
+        snap = rec["_snaps"].get(ts)
+        if snap is not None:
+            tiles.append(ren.render_snapshot(snap, label=f"t = {ts:.1f} s"))
+        else:
+            why = "not run" if ts > t_end + TIME_EPS else f"{rec['status']} at t = {rec['t_reached']:.3f} s"
+            empty = np.zeros((0, scene.dim), np.float32)
+            tiles.append(ren.render(empty, np.zeros(0, np.float32), np.zeros(0, np.int32),
+                                    f"t = {ts:.1f} s: {why}"))
+    grid = np.full((rows * th, cols * tw, 3), 255, np.uint8)
+    for k, tile in enumerate(tiles):
+        i, j = divmod(k, cols)
+        grid[i * th:(i + 1) * th, j * tw:(j + 1) * tw] = tile
+        grid[i * th:(i + 1) * th, j * tw] = 0  # thin separators
+        grid[i * th, j * tw:(j + 1) * tw] = 0
+    head = Image.new("RGB", (grid.shape[1], PANEL_HEADER_PX), (255, 255, 255))
+    text = (f"{rec['method']} (viscosity x{rec['visc_mult']:g}{', C_S = %.2f' % rec['cs'] if rec['method'] == 'present' else ''}), "
+            f"dx = {1000 * rec['dx']:g} mm, {rec['n_fluid']} fluid particles, {rec['status']}; "
+            f"colour |v| [m/s], t = 0.1 ... 1.0 s")
+    ImageDraw.Draw(head).text((8, 6), text, fill=(0, 0, 0), font=_font(18))
+    return np.concatenate([np.asarray(head, np.uint8), grid], axis=0)
+
+
+# ---------------------------------------------------------------- command line
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        sys.stderr.write(f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        sys.exit(EXIT_CONFIG)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="sph-app validate", description="Dam-break validation against Martin & Moyce (1952): every "
+                "method x dx, surge front and column height RMS, plots and the paper's snapshot panels.")
+    p.add_argument("preset", help="a dam-break preset, e.g. dambreak")
+    p.add_argument("--methods", default=",".join(DEFAULT_METHODS),
+                   help="comma-separated methods (default sph,xsph,present), each with its default viscosity")
+    p.add_argument("--dx", type=str, action="append", metavar="M",
+                   help=f"particle spacing in m (repeatable; default {DEFAULT_DXS[0]})")
+    p.add_argument("--t-end", type=str, default="1.0", help="simulated time in s (default 1.0)")
+    p.add_argument("--sample-dt", type=str, default="0.005", help="sampling interval of the series in s (0.005)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY.SUB=VALUE",
+                   help="override a config key for every run, e.g. --set run.threads=2 (repeatable)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--overwrite", action="store_true", help="replace an earlier validation in DIR")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    return p
+
+
+def _number(key: str, text: str, allowed: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise ConfigError(key, text, allowed) from None
+    if not math.isfinite(v) or v <= 0:
+        raise ConfigError(key, text, allowed)
+    return v
+
+
+def _prepare_out(out: Path, overwrite: bool) -> None:
+    if out.exists() and not out.is_dir():
+        raise ConfigError("--out", str(out), "a folder (this is a file)")
+    if out.exists() and any(out.iterdir()):
+        if not overwrite:
+            raise ConfigError("--out", str(out), "an empty or new folder (--overwrite replaces a validation)")
+        for p in out.iterdir():
+            if p.is_file() and p.name.startswith(OUR_FILES):
+                p.unlink()
+
+
+def main_validate(argv=None) -> int:
+    """`sph-app validate ...`; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    try:
+        from . import config
+        methods = _check_methods(args.methods)
+        dxs = _check_dxs([_number("--dx", d, "a particle spacing > 0 in metres") for d in (args.dx or [])]
+                         or DEFAULT_DXS)
+        t_end = _number("--t-end", args.t_end, "an end time > 0 in s")
+        sample_dt = _number("--sample-dt", args.sample_dt, "an interval > 0 in s")
+        overrides = [config.parse_override(s) for s in args.set]
+        for parts, _ in overrides:
+            if parts[0] == "physics" and parts[1] in ("method", "visc_mult"):
+                raise ConfigError("--set", ".".join(parts), "not physics.method / physics.visc_mult (use --methods; "
+                                  "each method runs with its default viscosity)")
+            if parts[0] == "scene" and parts[1] == "dx":
+                raise ConfigError("--set", "scene.dx", "not scene.dx (use --dx)")
+        for m in methods:  # every config checked before the folder is touched
+            for dx in dxs:
+                _run_config(args.preset, m, dx, overrides)
+        out = Path(args.out)
+        _prepare_out(out, args.overwrite)
+        res = run_validation(methods, dxs, out, t_end=t_end, sample_dt=sample_dt, quiet=args.quiet,
+                             preset=args.preset, overrides=overrides)
+    except ConfigError as e:
+        print(f"sph-app validate: {e}", file=sys.stderr)
+        return EXIT_CONFIG
+    except KeyboardInterrupt:
+        print(f"sph-app validate: interrupted; the runs finished so far are in {args.out}/", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if not args.quiet:
+        print(f"sph-app validate: {len(res['runs'])} runs written to {args.out}/", file=sys.stderr)
+    return EXIT_DIVERGED if any(r["status"] != "completed" for r in res["runs"]) else EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main_validate())

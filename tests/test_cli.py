@@ -1,0 +1,154 @@
+"""The command line end to end: the headless run, its outputs, bad input, overwrite, resume, divergence, Ctrl-C."""
+import csv
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+
+from app import cli
+from app.metrics import METRIC_COLUMNS
+
+ROOT = Path(__file__).resolve().parents[1]
+COARSE = ["--preset", "dambreak", "--dx", "0.0073", "--size", "320x200", "--quiet"]
+
+
+def run_cli(args, timeout=300, **kw):
+    return subprocess.run([sys.executable, "-m", "app.cli", *args], cwd=ROOT, capture_output=True, text=True,
+                          timeout=timeout, **kw)
+
+
+def test_headless_run_end_to_end(tmp_path):
+    out = tmp_path / "out"
+    r = run_cli([*COARSE, "--headless", "--frames", str(out), "--t-end", "0.1", "--vtk"])
+    assert r.returncode == 0, r.stderr
+    frames = sorted(out.glob("frame_*.png"))
+    assert [f.name for f in frames] == [f"frame_{k:05d}.png" for k in range(6)]  # t = 0, 0.02, ..., 0.1
+    imgs = [iio.imread(f) for f in frames]
+    assert all(im.shape == (200, 320, 3) for im in imgs)
+    assert all(len(np.unique(im.reshape(-1, 3), axis=0)) > 20 for im in imgs)  # not blank
+    assert np.abs(imgs[0].astype(int) - imgs[-1].astype(int)).mean() > 1.0  # the water moved
+    with open(out / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0].keys()) == METRIC_COLUMNS and len(rows) == 6
+    t = [float(r["t"]) for r in rows]
+    assert t == sorted(t) and abs(t[-1] - 0.1) < 1e-9
+    front = [float(r["front_x"]) for r in rows]
+    assert front[-1] > front[0] + 0.02  # the surge moved right
+    run = json.loads((out / "run.json").read_text())
+    assert run["status"] == "completed" and run["n_fluid"] == 800 and run["steps"] > 100
+    assert run["particle_steps_per_s"] > 0 and run["versions"]["taichi"].startswith("1.7")
+    assert run["config"]["scene"]["dx"] == 0.0073
+    snaps = sorted((out / "snapshots").glob("snap_*.npz"))
+    assert len(snaps) == 2 and {"x", "v", "rho", "p", "nu_t", "kind"} <= set(np.load(snaps[-1]).files)
+    assert (out / "vtk" / "particles_00001.vtk").read_bytes().startswith(b"# vtk DataFile")
+
+
+@pytest.mark.parametrize("args,words", [
+    (["--preset", "nope"], "--preset = 'nope'"),
+    (["--set", "physics.metod=sph"], "did you mean 'method'"),
+    (["--dx", "0"], "scene.dx = 0.0"),
+    (["--cs", "-1"], "physics.cs = -1.0"),
+    (["--method", "lbm"], "physics.method = 'lbm'"),
+    (["--set", "scene.column_width=0.9"], "must fit its tank"),
+    (["--config", "/nonexistent.yaml"], "--config = '/nonexistent.yaml'"),
+    (["--size", "10x10"], "--size"),
+    (["--arch", "tpu"], "run.arch = 'tpu'"),
+])
+def test_bad_input_is_one_line_exit_2_nothing_written(tmp_path, capsys, args, words):
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) if args[0] == "--size" else _nullcontext() as ex:
+        rc = cli.main([*args, "--headless", "--frames", str(out)])
+    rc = ex.value.code if args[0] == "--size" else rc
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert words in err and err.count("\n") == 1 and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_malformed_yaml_file(tmp_path, capsys):
+    f = tmp_path / "x.yaml"
+    f.write_text("physics: {cs: 0.1\n")
+    assert cli.main(["--config", str(f), "--show-config"]) == 2
+    assert "line" in capsys.readouterr().err
+
+
+def test_refuses_to_overwrite(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    assert cli.main([*COARSE, "--headless", "--frames", str(out), "--t-end", "0.02"]) == 2
+    assert "--overwrite" in capsys.readouterr().err and (out / "keep.txt").read_text() == "mine"
+    assert not (out / "run.json").exists()
+
+
+def test_resume_equals_an_uninterrupted_run(tmp_path):
+    full, part = tmp_path / "full", tmp_path / "part"
+    common = [*COARSE, "--set", "time.snapshot_interval=0.03", "--set", "time.frame_interval=0.01"]
+    assert cli.main([*common, "--headless", "--frames", str(full), "--t-end", "0.06"]) == 0
+    assert cli.main([*common, "--headless", "--frames", str(part), "--t-end", "0.03"]) == 0
+    assert cli.main(["--resume", str(part), "--t-end", "0.06", "--quiet"]) == 0
+    a, b = np.load(full / "snapshots" / "snap_00002.npz"), np.load(part / "snapshots" / "snap_00002.npz")
+    for k in ("x", "v", "rho", "p"):
+        assert np.array_equal(a[k], b[k]), k
+    assert (full / "frame_00006.png").read_bytes() == (part / "frame_00006.png").read_bytes()
+    ra, rb = (full / "metrics.csv").read_text(), (part / "metrics.csv").read_text()
+    assert ra == rb
+    assert json.loads((part / "run.json").read_text())["resumed_from"].endswith("snap_00001.npz")
+
+
+def test_divergence_exits_3_and_keeps_output(tmp_path, capsys):
+    out = tmp_path / "out"
+    rc = cli.main([*COARSE, "--headless", "--frames", str(out), "--t-end", "0.2", "--set",
+                   "physics.dt_fixed=0.0008", "--set", "time.frame_interval=0.01"])
+    err = capsys.readouterr().err
+    assert rc == 3
+    assert "diverged at t =" in err and err.strip().count("\n") == 0
+    run = json.loads((out / "run.json").read_text())
+    assert run["status"] == "diverged" and run["diverged"]["step"] >= 1
+    assert (out / "snapshots" / "snap_last.npz").exists() and (out / "frame_00000.png").exists()
+    rows = (out / "metrics.csv").read_text().strip().splitlines()
+    assert len(rows) - 1 == len(list(out.glob("frame_*.png")))
+
+
+def test_ctrl_c_finishes_the_frame_and_exits_130(tmp_path):
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-m", "app.cli", *COARSE, "--headless", "--frames", str(out),
+                          "--t-end", "5"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not (out / "frame_00002.png").exists() and time.time() < deadline and p.poll() is None:
+        time.sleep(0.2)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    run = json.loads((out / "run.json").read_text())
+    assert run["status"] == "interrupted" and "--resume" in err
+    assert not list(out.glob("*.tmp")) and (out / "snapshots" / "snap_interrupted.npz").exists()
+    n = len(list(out.glob("frame_*.png")))
+    assert len((out / "metrics.csv").read_text().strip().splitlines()) - 1 == n
+
+
+def test_list_show_version(capsys):
+    assert cli.main(["--list-presets"]) == 0
+    out = capsys.readouterr().out
+    assert "dambreak " in out and "tank_at_rest" in out
+    assert cli.main(["--preset", "dambreak", "--cs", "0.15", "--show-config"]) == 0
+    assert "cs: 0.15" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as e:
+        cli.main(["--version"])
+    assert e.value.code == 0
+
+
+class _nullcontext:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *a):
+        return False
