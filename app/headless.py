@@ -87,6 +87,8 @@ def view_box(scene):
     """The rectangle the frames show: all particles with one dx of margin (x, y)."""
     lo = scene.x[:, :2].min(0) - scene.dx
     hi = scene.x[:, :2].max(0) + scene.dx
+    if scene.info.get("case") == "dambreak":  # the paper's frame: twice the column height, not the tall walls
+        hi[1] = min(hi[1], 2.0 * scene.info["column_height"] + scene.dx)
     return tuple(lo), tuple(hi)
 
 

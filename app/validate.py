@@ -320,6 +320,10 @@ def _save(fig, path: Path):
     os.replace(tmp, path)
 
 
+def _status_note(r) -> str:
+    return f"  ({r['status']} at t = {r['t_reached']:.2f} s)" if r["status"] != "completed" else ""
+
+
 def plot_front(path: Path, runs) -> None:
     from .reference import load_front, to_front_nondim
     plt = _pyplot()
@@ -329,7 +333,7 @@ def plot_front(path: Path, runs) -> None:
     sty = _styles(runs)
     for r in runs:
         T, Z = to_front_nondim(r["series"]["t"], r["series"]["front_x"], r["a"], r["g"])
-        lab = f"{r['method']}  dx = {1000 * r['dx']:g} mm" + ("  (diverged)" if r["status"] == "diverged" else "")
+        lab = f"{r['method']}  dx = {1000 * r['dx']:g} mm" + _status_note(r)
         ax.plot(T, Z, sty[r["dx"]], color=METHOD_COLOURS.get(r["method"], None), lw=1.4, label=lab)
     ax.axhline(4.0, color="0.6", lw=0.8, ls=":")
     ax.set_xlim(0, 4.5)
@@ -353,7 +357,7 @@ def plot_height(path: Path, runs) -> None:
     sty = _styles(runs)
     for r in runs:
         tau, H = to_height_nondim(r["series"]["t"], r["series"]["column_height"], r["a"], r["g"])
-        lab = f"{r['method']}  dx = {1000 * r['dx']:g} mm" + ("  (diverged)" if r["status"] == "diverged" else "")
+        lab = f"{r['method']}  dx = {1000 * r['dx']:g} mm" + _status_note(r)
         ax.plot(tau, H, sty[r["dx"]], color=METHOD_COLOURS.get(r["method"], None), lw=1.4, label=lab)
     ax.axvline(TAU_MAX, color="0.6", lw=0.8, ls=":")
     ax.text(TAU_MAX + 0.05, 0.95, "RMS up to here", fontsize=8, color="0.4", va="top")
@@ -363,7 +367,7 @@ def plot_height(path: Path, runs) -> None:
     ax.set_ylabel("H = y_top / 2a  (at the left wall)")
     ax.set_title(f"Dam break: residual column height (dx = {_res_title(runs)})")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="upper right")
+    ax.legend(fontsize=8, loc="lower left")
     fig.tight_layout()
     _save(fig, path)
     plt.close(fig)
@@ -405,6 +409,8 @@ def render_panels(rec: dict, t_end: float) -> np.ndarray:
     from .render import FrameRenderer, _font
     scene, r = rec["_scene"], rec["_render"]
     lo, hi = view_box(scene)
+    if hi[1] - lo[1] > hi[0] - lo[0]:  # a tank taller than long (--set scene.tank_height=...): its lower square
+        hi = (hi[0], lo[1] + (hi[0] - lo[0]))
     tw, th = PANEL_TILE
     rows, cols = PANEL_GRID
     ren = FrameRenderer(tw, th, lo, hi, scene.dim, r["radius_factor"] * scene.dx, r["vmax"])

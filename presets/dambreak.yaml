@@ -7,11 +7,11 @@ scene:
   column_width: 0.146    # a [m]
   column_height: 0.292   # 2a [m]
   tank_length: 0.584     # 4a [m]
-  tank_height: 0.584     # walls high enough not to be overtopped [m]
+  tank_height: 1.168     # 8a: the run-up jet on the far wall overtops 4a walls at 1 x viscosity [m]
   width_particles: 4     # 3D only
   across: walls          # 3D only
 physics:
-  method: present        # sph | xsph | present
+  method: sph            # sph | xsph | present. present diverges after the far-wall impact at this dx (README)
   cs: 0.1                # Smagorinsky constant (physics.md 3.5)
   delta: h               # filter width Delta: h or dx
   visc_mult: null        # null: the method's default (sph, xsph: 100; present: 1)

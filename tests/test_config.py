@@ -42,7 +42,7 @@ def test_overrides_and_flags():
     ("physics.cs=-0.1", "physics.cs", "from 0 to 1"),
     ("physics.method=lbm", "physics.method", "sph, xsph, present"),
     ("scene.column_width=0.7", "scene.column_width", "must fit its tank"),
-    ("scene.column_height=0.9", "scene.column_height", "must fit its tank"),
+    ("scene.column_height=1.5", "scene.column_height", "must fit its tank"),
     ("render.width=10", "render.width", "64 to 8192"),
     ("time.frame_interval=0", "time.frame_interval", "> 0"),
     ("scene.depth=0.2", "scene.depth", "known key of [scene]"),

@@ -104,7 +104,7 @@ def test_walls_are_grey_and_fluid_is_drawn_over_walls(r2d):
 def test_output_shape_dtype_and_dam_break_not_blank(size):
     from solver.scene import dam_break
     sc = dam_break(dx=0.01)
-    r = FrameRenderer(*size, sc.box_lo, sc.box_hi, 2, 0.55 * sc.dx, VMAX)
+    r = FrameRenderer(*size, sc.box_lo, (sc.box_hi[0], 2 * sc.info["column_height"]), 2, 0.55 * sc.dx, VMAX)
     fluid = sc.kind == 0
     v1 = np.where(fluid, 0.0, 0.0)
     v2 = np.where(fluid, 2.0 * sc.x[:, 0] / sc.info["column_width"], 0.0)
