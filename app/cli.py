@@ -3,14 +3,19 @@
     sph-app --preset dambreak --headless --frames out/     the main job
     sph-app --preset dambreak                              the interactive window
     sph-app --list-presets | --show-config ... | --resume out/ | --version
+    sph-app validate dambreak --out DIR [--dx ...]          dam break against Martin & Moyce (1952)
 """
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
-from solver.errors import ConfigError
+os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")  # keep stdout for our own output
+os.environ.setdefault("TI_LOG_LEVEL", "warn")
+
+from solver.errors import ConfigError  # noqa: E402
 
 EXIT_CONFIG = 2
 
@@ -36,7 +41,8 @@ def _size(text: str):
 def build_parser() -> argparse.ArgumentParser:
     from solver import __version__
     p = _Parser(prog="sph-app", description="Turbulent free-surface SPH in Taichi: sph (WCSPH), xsph and the "
-                "paper's sub-particle-stress method ('present') on the dam break and open-channel flow.")
+                "paper's sub-particle-stress method ('present') on the dam break and open-channel flow. "
+                "Sub-commands: 'sph-app validate dambreak --out DIR' (see sph-app validate --help).")
     p.add_argument("--version", action="version", version=f"sph-app {__version__}")
     src = p.add_argument_group("configuration")
     src.add_argument("--preset", help="a preset name (see --list-presets); default dambreak")
@@ -88,8 +94,15 @@ def main(argv=None) -> int:
         return EXIT_CONFIG
 
 
+SUBCOMMANDS = {"validate": ("app.validate", "main_validate"), "compare": ("app.compare", "main_compare")}
+
+
 def _main(argv) -> int:
     from . import config
+    if argv[:1] and argv[0] in SUBCOMMANDS:
+        import importlib
+        mod, fn = SUBCOMMANDS[argv[0]]
+        return getattr(importlib.import_module(mod), fn)(argv[1:])
     args = build_parser().parse_args(argv)
     if args.list_presets:
         for name in config.preset_names():

@@ -54,7 +54,7 @@ CASE_SCENE = {
         "column_width": Key(float, 0.146, "a width > 0 in metres", _pos),
         "column_height": Key(float, 0.292, "a height > 0 in metres", _pos),
         "tank_length": Key(float, 0.584, "a length > 0 in metres", _pos),
-        "tank_height": Key(float, 1.168, "a height > 0 in metres", _pos),
+        "tank_height": Key(float, 1.46, "a height > 0 in metres", _pos),
         "across": Key(str, "walls", "'walls' or 'periodic' (3D only)", _choice("walls", "periodic")),
     },
     "tank_at_rest": {

@@ -7,7 +7,7 @@ scene:
   column_width: 0.146    # a [m]
   column_height: 0.292   # 2a [m]
   tank_length: 0.584     # 4a [m]
-  tank_height: 1.168     # 8a: the run-up jet on the far wall overtops 4a walls at 1 x viscosity [m]
+  tank_height: 1.46      # 10a: spray from the far-wall run-up overtops 4a and 8a walls [m]
   width_particles: 4     # 3D only
   across: walls          # 3D only
 physics:

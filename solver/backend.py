@@ -6,6 +6,10 @@ slower than the CPU backend and has corrupted SPH state on this machine).
 """
 from __future__ import annotations
 
+import contextlib
+import io
+import os
+
 import taichi as ti
 
 from .errors import ConfigError
@@ -25,14 +29,16 @@ def init(arch: str = "cpu", precision: str = "f32", threads: int | None = None,
         raise ConfigError("precision", precision, "'f32' or 'f64'")
     if threads is not None and (not isinstance(threads, int) or threads < 1):
         raise ConfigError("threads", threads, "a positive integer")
+    os.environ.setdefault("TI_LOG_LEVEL", "warn")  # no "[Taichi] Starting on arch" line on stdout
     chosen = _resolve(arch)
     kw = dict(arch=getattr(ti, chosen), default_fp=ti.f32 if precision == "f32" else ti.f64,
-              offline_cache=offline_cache, debug=debug, log_level=ti.WARN)
+              offline_cache=offline_cache, debug=debug)
     if threads is not None and chosen == "cpu":
         kw["cpu_max_num_threads"] = threads
     if chosen != "cpu":
         kw["device_memory_fraction"] = 0.6
-    ti.init(**kw)
+    with contextlib.redirect_stdout(io.StringIO()):  # Taichi prints "[Taichi] Starting on arch=..." unasked
+        ti.init(**kw)
     actual = _current_arch_name()
     if arch not in ("auto", "cpu") and actual != arch:
         raise ConfigError("arch", arch, f"a backend present on this machine (Taichi fell back to {actual})")

@@ -156,7 +156,7 @@ def _box_tank(dim, dx, nl, length, height, width, across):
 
 
 def dam_break(dx: float = 0.004, h_factor: float = 1.3, dim: int = 2, column_width: float = 0.146,
-              column_height: float = 0.292, tank_length: float = 0.584, tank_height: float = 1.168,
+              column_height: float = 0.292, tank_length: float = 0.584, tank_height: float = 1.46,
               width_particles: int = 4, across: str = "walls", c0: float | None = None,
               g: float = G, rho0: float = RHO0_WATER, nu: float = NU_WATER) -> Scene:
     """Collapsing water column (Koshizuka et al. 1995; physics.md 5.2).

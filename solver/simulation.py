@@ -373,13 +373,16 @@ class Simulation:
             i = int(self.first_out[None])
             xi = tuple(round(float(c), 5) for c in self.x_n[i])
             raise DivergenceError(t1, s1, "position", f"particle {int(self.pid[i])} at {xi} m left the domain "
-                                  f"{self.box_lo}..{self.box_hi} ({int(st[N_OUT])} particles out)", self._hint())
+                                  f"{self.box_lo}..{self.box_hi} ({int(st[N_OUT])} particles out)", self._hint("position"))
         if st[RHO_ERR] > RHO_ERROR_LIMIT:
             raise DivergenceError(t1, s1, "max |rho/rho0 - 1|", f"{float(st[RHO_ERR]):.3g} (limit {RHO_ERROR_LIMIT})",
                                   self._hint())
 
-    def _hint(self) -> str:
+    def _hint(self, quantity: str = "") -> str:
         p = self.params
+        if quantity == "position" and p.dt_fixed is None:
+            return ("a particle left the domain (spray over the walls, or through them): raise the walls "
+                    "or the box, or refine dx")
         if p.dt_fixed is not None:
             return "a fixed dt above the stability limit; drop dt_fixed or reduce it"
         if p.method != "present" and p.effective_visc_mult < 100:

@@ -79,7 +79,7 @@ def test_coarse_validation_all_methods(tmp_path):
     for m, r in runs.items():
         print(f"{m}: rms_Z {r['rms_Z']:.4f}  shift_T {r['shift_T']:+.4f}  rms_Z_shifted {r['rms_Z_shifted']:.4f}  "
               f"rms_H {r['rms_H']:.4f}  wall {r['wall_s']:.1f} s  steps {r['steps']}")
-    # Regression guards, not accuracy claims. Measured on this code (2 CPU cores, f32, 2024-12):
+    # Regression guards, not accuracy claims. Measured with this code (CPU, f32; same with 4a and 8a walls):
     # raw rms_Z sph 0.193, xsph 0.188, present 0.213 (all lead the experiment by dT ~ 0.15-0.18,
     # rms after the shift about 0.05-0.06); the bounds are about 1.6 x those values.
     bounds = {"sph": 0.30, "xsph": 0.30, "present": 0.33}
