@@ -66,7 +66,30 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--size", type=_size, metavar="WxH", help="frame size in pixels (render.width/height)")
     run.add_argument("--vtk", action="store_true", help="also write ParaView .vtk files at the snapshot times")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    def steps_per_frame(text: str):
+        if text == "auto":
+            return "auto"
+        try:
+            n = int(text)
+        except ValueError:
+            n = 0
+        if not 1 <= n <= 400:
+            raise argparse.ArgumentTypeError(f"--steps-per-frame {text!r}: 'auto' or an integer from 1 to 400")
+        return n
+
+    win = p.add_argument_group("window (without --headless)")
+    win.add_argument("--steps-per-frame", type=steps_per_frame, metavar="N|auto",
+                     help="solver steps per drawn frame; default auto: as many as keep the display >= 20 fps")
+    win.add_argument("--gui-out", metavar="DIR", help="folder for saved frames and videos (default: .)")
+    win.add_argument("--gui-log", metavar="FILE", help="write the window's events and read-outs as JSON lines")
+    win.add_argument("--gui-script", metavar="FILE",
+                     help="timed actions, one a line: WHEN ACTION [VALUE], WHEN = frame (30), seconds (2.5s) "
+                          "or simulated time (t=0.05); e.g. '2s cs 0.2', 't=0.05 method present', '90 quit'")
+    win.add_argument("--gui-frames", type=int, metavar="N", help="close the window after N frames")
+    win.add_argument("--gui-offscreen", action="store_true",
+                     help="render the window offscreen (no display needed; Vulkan still is)")
     return p
+
 
 
 FLAG_KEYS = (("method", "physics.method"), ("cs", "physics.cs"), ("visc_mult", "physics.visc_mult"),

@@ -1,8 +1,763 @@
-"""Interactive GGUI window (issue 5): not built yet."""
+"""The interactive window: `sph-app --preset dambreak` without --headless (Taichi GGUI).
+
+The particles coloured by |v|, p, rho or nu_t with the tank walls and a colour
+scale (2D: a canvas; 3D: a scene with an orbit camera), a control panel, read-outs
+and keys. What the controls do lives in app/gui_state.py (GuiController), which
+is tested without a window; this module draws and turns input into its actions.
+
+Display buffers (positions normalised for the canvas, per-particle colours) belong
+to this module's ParticleView and are filled by one Taichi kernel per drawn frame
+straight from the solver's fields: no copy to numpy.
+
+GGUI needs Vulkan (Mesa's CPU driver lavapipe is enough, in a window under Xvfb
+or offscreen). Without it, or without a display, run_gui says so in one line and
+returns 2.
+"""
+
+import contextlib
+import json
+import math
+import os
 import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import taichi as ti
+
+from solver import backend, terms
+from solver.errors import ConfigError
+from solver.params import METHODS
+from solver.scene import FLUID, WALL_SLIP
+
+from . import config as cfgmod
+from . import gui_state as gs
+from .headless import view_box
+from .render import COLORMAP_POINTS
+
+EXIT_OK, EXIT_NO_WINDOW = 0, 2
+FIX_HINT = ("on Debian or Ubuntu install Mesa's Vulkan driver (sudo apt-get install mesa-vulkan-drivers), "
+            "or run without a window: sph-app --headless --frames DIR")
+FIELD_ID = {f: k for k, f in enumerate(gs.FIELDS)}
+WALL_RGB = (0.50, 0.50, 0.50)
+SLIP_RGB = (0.67, 0.67, 0.67)
+BACKGROUND = (1.0, 1.0, 1.0)
+HEAD_RGB = (0.55, 0.80, 1.0)
+OK_RGB, WARN_RGB, BAD_RGB = (0.35, 0.95, 0.35), (1.0, 0.85, 0.3), (1.0, 0.25, 0.25)
+PANEL_PX = (400, 0.34)     # panel width: 400 px, at most 34 % of the window
+BAR_PX = 96                # colour bar column: bar, ticks and tick labels
+BAR_SEGMENTS = 64
+VIDEO_FPS = 25
 
 
-def run_gui(cfg, args) -> int:
-    sys.stderr.write("sph-app: error: the interactive window is not available in this version; "
-                     "run with --headless --frames DIR\n")
-    return 2
+# ---------------------------------------------------------------- availability
+def vulkan_problem() -> str | None:
+    """None when GGUI can use Vulkan here, else why not (one phrase)."""
+    from taichi._lib import core as ti_core
+    from taichi.lang.misc import is_arch_supported
+    if not getattr(ti_core, "GGUI_AVAILABLE", False):
+        return "this Taichi build has no GGUI"
+    with _quiet_stderr():  # the Vulkan loader and Taichi's RHI print their own lines
+        ok = is_arch_supported(ti.vulkan)
+    return None if ok else "no Vulkan driver found (GGUI needs Vulkan)"
+
+
+@contextlib.contextmanager
+def _quiet_stderr():
+    try:
+        fd = sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):
+        yield
+        return
+    sys.stderr.flush()
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), fd)
+            yield
+    finally:
+        sys.stderr.flush()
+        os.dup2(saved, fd)
+        os.close(saved)
+
+
+def _no_window(reason: str) -> int:
+    sys.stderr.write(f"sph-app: error: cannot open the window: {reason}; {FIX_HINT}\n")
+    return EXIT_NO_WINDOW
+
+
+# ---------------------------------------------------------------- layout
+def layout(width: int, height: int, view_lo, view_hi) -> dict:
+    """Where things go, in pixels (origin bottom-left) and as GGUI fractions.
+
+    The panel takes the right edge, the colour-bar column sits left of it and the
+    2D view box is letterboxed (uniform scale) in what is left.
+    """
+    W, H = int(width), int(height)
+    panel = int(min(PANEL_PX[0], PANEL_PX[1] * W))
+    plot_w = max(W - panel - BAR_PX, 32)
+    lo, hi = np.asarray(view_lo, float)[:2], np.asarray(view_hi, float)[:2]
+    span = hi - lo
+    scale = float(min(plot_w / span[0], H / span[1]))  # px per metre
+    off = (0.5 * (plot_w - span[0] * scale), 0.5 * (H - span[1] * scale))
+    bar_x0 = plot_w + 10
+    return {"W": W, "H": H, "panel_px": panel, "panel_x": 1.0 - panel / W, "panel_w": panel / W,
+            "plot_w": plot_w, "scale": scale, "offset": off, "view_lo": tuple(lo), "view_hi": tuple(hi),
+            "bar": (bar_x0, 0.10 * H, bar_x0 + 16, 0.90 * H)}
+
+
+def world_to_canvas(lay: dict, x, y):
+    """World (x, y) [m] -> GGUI canvas fractions (0..1, y up), as the display kernel maps particles."""
+    u = (lay["offset"][0] + (np.asarray(x) - lay["view_lo"][0]) * lay["scale"]) / lay["W"]
+    v = (lay["offset"][1] + (np.asarray(y) - lay["view_lo"][1]) * lay["scale"]) / lay["H"]
+    return u, v
+
+
+# ---------------------------------------------------------------- a stroke font for the colour-bar ticks
+_SEG = {"a": ((0, 1), (1, 1)), "b": ((1, 1), (1, .5)), "c": ((1, .5), (1, 0)), "d": ((0, 0), (1, 0)),
+        "e": ((0, .5), (0, 0)), "f": ((0, 1), (0, .5)), "g": ((0, .5), (1, .5))}
+_GLYPHS = {"0": "abcdef", "1": "bc", "2": "abged", "3": "abgcd", "4": "fgbc", "5": "afgcd", "6": "afgedc",
+           "7": "abc", "8": "abcdefg", "9": "abcdfg", "-": "g", "e": "adefg", "E": "adefg"}
+CHAR_W, CHAR_ADV = 0.55, 0.85  # glyph width and advance, in glyph heights
+
+
+def stroke_text(text: str, x: float, y: float, size: float) -> list:
+    """Segments ((x0, y0), (x1, y1)) in pixels drawing `text` (digits, '.', '-', '+', 'e') from its
+    bottom-left corner (x, y), glyphs `size` pixels tall."""
+    out = []
+    for ch in text:
+        if ch in _GLYPHS:
+            for s in _GLYPHS[ch]:
+                (a0, b0), (a1, b1) = _SEG[s]
+                out.append(((x + a0 * CHAR_W * size, y + b0 * size), (x + a1 * CHAR_W * size, y + b1 * size)))
+        elif ch == "+":
+            out.append(((x, y + .5 * size), (x + CHAR_W * size, y + .5 * size)))
+            out.append(((x + .5 * CHAR_W * size, y + .2 * size), (x + .5 * CHAR_W * size, y + .8 * size)))
+        elif ch == ".":
+            out.append(((x + .1 * size, y), (x + .1 * size, y + .14 * size)))
+            x -= 0.4 * size  # a narrow glyph
+        x += CHAR_ADV * size
+    return out
+
+
+def tick_text(v: float) -> str:
+    if v == 0:
+        return "0"
+    if 1e-2 <= abs(v) < 1e5:
+        s = f"{v:.4g}"
+    else:
+        s = f"{v:.1e}".replace("e-0", "e-").replace("e+0", "e")
+    return s
+
+
+def _jet_py(t: float):
+    pts = np.asarray(COLORMAP_POINTS, float)
+    return tuple(float(np.interp(t, pts[:, 0], pts[:, c])) / 255.0 for c in (1, 2, 3))
+
+
+@ti.func
+def _jet(t):
+    c = ti.Vector([COLORMAP_POINTS[0][1], COLORMAP_POINTS[0][2], COLORMAP_POINTS[0][3]], dt=ti.f32) / 255.0
+    for k in ti.static(range(1, len(COLORMAP_POINTS))):
+        t0, r0, g0, b0 = COLORMAP_POINTS[k - 1]
+        t1, r1, g1, b1 = COLORMAP_POINTS[k]
+        if t > t0:
+            w = ti.min((t - t0) / (t1 - t0), 1.0)
+            c = ti.Vector([r0 + (r1 - r0) * w, g0 + (g1 - g0) * w, b0 + (b1 - b0) * w], dt=ti.f32) / 255.0
+    return c
+
+
+# ---------------------------------------------------------------- display buffers
+@ti.data_oriented
+class ParticleView:
+    """Positions for the canvas (2D, fractions) or scene (3D, metres) and colours, by particle id."""
+
+    def __init__(self, sim, lay: dict | None):
+        self.sim, self.dim, self.n = sim, sim.dim, sim.n
+        self.pos = ti.Vector.field(self.dim, ti.f32, shape=self.n)
+        self.col = ti.Vector.field(3, ti.f32, shape=self.n)
+        self.stats = ti.field(ti.f32, shape=2)  # fluid min, max of the shown field
+        if lay is not None:
+            self.map = (float(lay["offset"][0]), float(lay["offset"][1]), float(lay["view_lo"][0]),
+                        float(lay["view_lo"][1]), float(lay["scale"] / lay["W"]), float(lay["scale"] / lay["H"]),
+                        float(lay["offset"][0] / lay["W"]), float(lay["offset"][1] / lay["H"]))
+        else:
+            self.map = (0.0,) * 8
+
+    def update(self, field: str, lo: float, hi: float):
+        s, p = self.sim, self.sim.params
+        delta = s.h if p.delta == "h" else float(s.scene.dx)
+        cs_delta2 = (p.cs * delta) ** 2 if (p.method == "present" and p.cs > 0) else 0.0
+        m = self.map
+        self._update(s.x, s.v, s.rho, s.p, s.kind, s.pid, s.grad_v, FIELD_ID[field], float(lo),
+                     float(max(hi - lo, 1e-30)), cs_delta2, m[2], m[3], m[4], m[5], m[6], m[7])
+
+    def fluid_range(self):
+        a = self.stats.to_numpy()
+        return float(a[0]), float(a[1])
+
+    @ti.kernel
+    def _update(self, x: ti.template(), v: ti.template(), rho: ti.template(), p: ti.template(),
+                kind: ti.template(), pid: ti.template(), grad_v: ti.template(), fid: ti.i32, lo: ti.f32,
+                span: ti.f32, cs_delta2: ti.f32, lx: ti.f32, ly: ti.f32, sx: ti.f32, sy: ti.f32, ox: ti.f32,
+                oy: ti.f32):
+        self.stats[0] = 3.0e38
+        self.stats[1] = -3.0e38
+        for i in range(self.n):
+            j = pid[i]
+            xi = ti.cast(x[i], ti.f32)
+            if ti.static(self.dim == 2):
+                self.pos[j] = ti.Vector([ox + (xi[0] - lx) * sx, oy + (xi[1] - ly) * sy])
+            else:
+                self.pos[j] = xi
+            k = kind[i]
+            if k == FLUID:
+                val = 0.0
+                if fid == 0:
+                    val = ti.cast(v[i].norm(), ti.f32)
+                elif fid == 1:
+                    val = ti.cast(p[i], ti.f32)
+                elif fid == 2:
+                    val = ti.cast(rho[i], ti.f32)
+                else:
+                    nu_t, _T = terms.smagorinsky(grad_v[i], cs_delta2, rho[i])
+                    val = ti.cast(nu_t, ti.f32)
+                ti.atomic_min(self.stats[0], val)
+                ti.atomic_max(self.stats[1], val)
+                t = ti.min(ti.max((val - lo) / span, 0.0), 1.0)
+                if val != val:
+                    t = 0.0
+                self.col[j] = _jet(t)
+            elif k == WALL_SLIP:
+                self.col[j] = ti.Vector(SLIP_RGB, dt=ti.f32)
+            else:
+                self.col[j] = ti.Vector(WALL_RGB, dt=ti.f32)
+
+
+class ColourBar:
+    """The colour scale: a bar of BAR_SEGMENTS bands (triangles) with ticks and stroke-font labels (lines)."""
+
+    CAP = 1024  # line vertices
+
+    def __init__(self, lay: dict):
+        self.lay = lay
+        W, H = lay["W"], lay["H"]
+        x0, y0, x1, y1 = lay["bar"]
+        verts, cols = [], []
+        for k in range(BAR_SEGMENTS):
+            ya, yb = y0 + (y1 - y0) * k / BAR_SEGMENTS, y0 + (y1 - y0) * (k + 1) / BAR_SEGMENTS
+            ca, cb = _jet_py(k / BAR_SEGMENTS), _jet_py((k + 1) / BAR_SEGMENTS)
+            quad = [((x0, ya), ca), ((x1, ya), ca), ((x1, yb), cb), ((x0, ya), ca), ((x1, yb), cb), ((x0, yb), cb)]
+            for (px, py), c in quad:
+                verts.append((px / W, py / H))
+                cols.append(c)
+        self.tri = ti.Vector.field(2, ti.f32, shape=len(verts))
+        self.tri_col = ti.Vector.field(3, ti.f32, shape=len(verts))
+        self.tri.from_numpy(np.asarray(verts, np.float32))
+        self.tri_col.from_numpy(np.asarray(cols, np.float32))
+        self.lines = ti.Vector.field(2, ti.f32, shape=self.CAP)
+        self._key = None
+
+    def segments(self, lo: float, hi: float) -> list:
+        x0, y0, x1, y1 = self.lay["bar"]
+        segs = [((x0, y0), (x1, y0)), ((x1, y0), (x1, y1)), ((x1, y1), (x0, y1)), ((x0, y1), (x0, y0))]
+        size = 9.0
+        for k in range(5):
+            f = k / 4
+            y = y0 + (y1 - y0) * f
+            segs.append(((x1, y), (x1 + 5, y)))
+            segs += stroke_text(tick_text(lo + (hi - lo) * f), x1 + 8, y - size / 2, size)
+        return segs
+
+    def set_range(self, lo: float, hi: float):
+        key = (tick_text(lo), tick_text(hi), tick_text(0.5 * (lo + hi)))
+        if key == self._key:
+            return
+        self._key = key
+        W, H = self.lay["W"], self.lay["H"]
+        segs = self.segments(lo, hi)[: self.CAP // 2]
+        pts = np.asarray([p for s in segs for p in s], np.float32) / np.asarray([W, H], np.float32)
+        buf = np.empty((self.CAP, 2), np.float32)
+        buf[: len(pts)] = pts
+        buf[len(pts):] = np.resize(pts[:2], (self.CAP - len(pts), 2))  # spare slots repeat the first segment
+        self.lines.from_numpy(buf)
+
+    def draw(self, canvas):
+        canvas.triangles(self.tri, per_vertex_color=self.tri_col)
+        canvas.lines(self.lines, width=1.6 / self.lay["H"], color=(0.0, 0.0, 0.0))
+
+
+# ---------------------------------------------------------------- 3D
+class OrbitCamera:
+    """Yaw / pitch / distance about a target; left-drag orbits, right-drag (up/down) zooms, arrows too."""
+
+    def __init__(self, target, distance):
+        self.target = np.asarray(target, float)
+        self.distance = float(distance)
+        self.yaw, self.pitch = 0.55, 0.35
+        self.cam = ti.ui.Camera()
+        self._drag = None
+
+    def position(self):
+        cp = math.cos(self.pitch)
+        return self.target + self.distance * np.array([cp * math.sin(self.yaw), math.sin(self.pitch),
+                                                       cp * math.cos(self.yaw)])
+
+    def orbit(self, dyaw, dpitch):
+        self.yaw += dyaw
+        self.pitch = min(max(self.pitch + dpitch, -1.45), 1.45)
+
+    def zoom(self, factor):
+        self.distance = min(max(self.distance * factor, 0.05), 50.0)
+
+    def handle(self, window, in_panel: bool, dt: float):
+        x, y = window.get_cursor_pos()
+        lmb, rmb = window.is_pressed(ti.ui.LMB), window.is_pressed(ti.ui.RMB)
+        if (lmb or rmb) and self._drag is None and not in_panel:
+            self._drag = ("orbit" if lmb else "zoom", x, y)
+        if not (lmb or rmb):
+            self._drag = None
+        if self._drag is not None:
+            mode, px, py = self._drag
+            if mode == "orbit":
+                self.orbit(-(x - px) * 4.0, -(y - py) * 3.0)
+            else:
+                self.zoom(math.exp((y - py) * 2.0))
+            self._drag = (mode, x, y)
+        rate = min(dt, 0.1)
+        if window.is_pressed(ti.ui.LEFT):
+            self.orbit(1.5 * rate, 0)
+        if window.is_pressed(ti.ui.RIGHT):
+            self.orbit(-1.5 * rate, 0)
+        if window.is_pressed(ti.ui.UP):
+            self.zoom(math.exp(-1.5 * rate))
+        if window.is_pressed(ti.ui.DOWN):
+            self.zoom(math.exp(1.5 * rate))
+
+    def apply(self, scene):
+        p = self.position()
+        self.cam.position(*p)
+        self.cam.lookat(*self.target)
+        self.cam.up(0.0, 1.0, 0.0)
+        self.cam.fov(40)
+        scene.set_camera(self.cam)
+        return p
+
+
+def tank_edges(scene_obj, top: float):
+    """The 12 edges of the tank's inside (x 0..L, y 0..top, z across the fluid), as a line list."""
+    xf = scene_obj.x[scene_obj.kind == FLUID]
+    dx = scene_obj.dx
+    L = float(scene_obj.info.get("tank_length", xf[:, 0].max() + dx / 2))
+    z0, z1 = float(xf[:, 2].min() - dx / 2), float(xf[:, 2].max() + dx / 2)
+    c = [(x, y, z) for x in (0.0, L) for y in (0.0, top) for z in (z0, z1)]
+    edges = []
+    for i in range(8):
+        for j in range(i + 1, 8):
+            if sum(a != b for a, b in zip(c[i], c[j])) == 1:
+                edges += [c[i], c[j]]
+    return np.asarray(edges, np.float32)
+
+
+# ---------------------------------------------------------------- recording
+class Recorder:
+    """Frames to an MP4 (imageio-ffmpeg) or, without ffmpeg, to a folder of PNGs."""
+
+    def __init__(self, base: Path):
+        self.n = 0
+        self.writer = None
+        try:
+            import imageio.v2 as imageio
+            import imageio_ffmpeg  # noqa: F401  (the 'video' extra)
+            self.path = base.with_suffix(".mp4")
+            self.writer = imageio.get_writer(str(self.path), fps=VIDEO_FPS, codec="libx264", quality=7,
+                                             macro_block_size=2, ffmpeg_log_level="error")
+        except Exception:  # no ffmpeg: PNG frames
+            self.path = base
+            self.path.mkdir(parents=True, exist_ok=True)
+
+    def add(self, img: np.ndarray):
+        if self.writer is not None:
+            self.writer.append_data(img)
+        else:
+            from .render import write_png
+            write_png(self.path / f"frame_{self.n:05d}.png", img)
+        self.n += 1
+
+    def close(self):
+        if self.writer is not None:
+            self.writer.close()
+            self.writer = None
+
+
+def window_image(window) -> np.ndarray:
+    """The frame drawn so far as (H, W, 3) uint8, top row first."""
+    a = window.get_image_buffer_as_numpy()  # (W, H, 4) floats, y up
+    return np.ascontiguousarray((np.clip(a[:, ::-1, :3], 0, 1) * 255 + 0.5).astype(np.uint8).transpose(1, 0, 2))
+
+
+def unique_path(folder: Path, stem: str, suffix: str) -> Path:
+    p = folder / f"{stem}{suffix}"
+    k = 2
+    while p.exists():
+        p = folder / f"{stem}_{k}{suffix}"
+        k += 1
+    return p
+
+
+# ---------------------------------------------------------------- the window
+class GuiApp:
+    def __init__(self, cfg: dict, scene_obj, sim, ctrl: gs.GuiController, args, log_file=None):
+        self.cfg, self.scene, self.sim, self.ctrl, self.args = cfg, scene_obj, sim, ctrl, args
+        self.offscreen = bool(getattr(args, "gui_offscreen", False))
+        self.out_dir = Path(getattr(args, "gui_out", None) or ".")
+        self.max_frames = getattr(args, "gui_frames", None)
+        self.log_file = log_file
+        script = getattr(args, "_gui_script_items", None)
+        self.script = gs.ScriptPlayer(script) if script else None
+        self.recorder = None
+        self.saved = []
+        self.title = f"sph-app: {scene_obj.name} (pid {os.getpid()})"
+        r = cfg["render"]
+        self.W, self.H = int(r["width"]), int(r["height"])
+        self.lo, self.hi = view_box(scene_obj)
+        self.lay = layout(self.W, self.H, self.lo, self.hi)
+        self.keytap = None
+        self.quit = False
+        self.frame_times = []
+        self._draw_ema = self._show_ema = None
+
+    # ---- set-up
+    def open(self):
+        self.window = ti.ui.Window(self.title, (self.W, self.H), vsync=False, show_window=not self.offscreen,
+                                   fps_limit=120)
+        self.canvas = self.window.get_canvas()
+        self.gui = self.window.get_gui()
+        dim = self.sim.dim
+        self.view = ParticleView(self.sim, self.lay if dim == 2 else None)
+        self.bar = ColourBar(self.lay)
+        r = self.cfg["render"]
+        if dim == 2:
+            self.radius = r["radius_factor"] * self.scene.dx * self.lay["scale"] / self.H
+        else:
+            self.radius = r["radius_factor"] * self.scene.dx
+            self.scene3d = self.window.get_scene()
+            lo, hi = np.asarray(self.lo, float), np.asarray(self.hi, float)
+            xf = self.scene.x[self.scene.kind == FLUID]
+            zc = 0.5 * (xf[:, 2].min() + xf[:, 2].max())
+            self.camera = OrbitCamera((0.5 * (lo[0] + hi[0]), 0.4 * (lo[1] + hi[1]), zc),
+                                      1.7 * max(hi[0] - lo[0], hi[1] - lo[1]))
+            edges = tank_edges(self.scene, top=float(hi[1]))
+            self.edges = ti.Vector.field(3, ti.f32, shape=len(edges))
+            self.edges.from_numpy(edges)
+            self.show_walls = False
+        if not self.offscreen:
+            self.keytap = gs_keytap(self.title)
+
+    # ---- input
+    def handle_key(self, key: str):
+        act = gs.key_action(key)
+        if act is not None:
+            self.ctrl.log("key", key=key)
+            self.ctrl.apply(*act)
+
+    def poll_input(self, dt: float):
+        if self.offscreen:
+            return
+        for e in self.window.get_events(ti.ui.PRESS):
+            self.handle_key(e.key)
+        if self.keytap is not None:
+            for ch in self.keytap.poll():
+                self.handle_key(ch)
+        if self.sim.dim == 3:
+            x, _ = self.window.get_cursor_pos()
+            self.camera.handle(self.window, x >= self.lay["panel_x"], dt)
+
+    # ---- drawing
+    def draw(self):
+        c = self.ctrl
+        lo, hi = c.ranges[c.field]
+        self.view.update(c.field, lo, hi)
+        if c.auto_range:
+            c.observe_range(*self.view.fluid_range())
+            lo, hi = c.ranges[c.field]
+        self.bar.set_range(lo, hi)
+        canvas = self.canvas
+        canvas.set_background_color(BACKGROUND)
+        if self.sim.dim == 2:
+            canvas.circles(self.view.pos, radius=self.radius, per_vertex_color=self.view.col)
+        else:
+            sc = self.scene3d
+            pos = self.camera.apply(sc)
+            sc.ambient_light((0.75, 0.75, 0.75))
+            sc.point_light(pos=tuple(pos), color=(0.45, 0.45, 0.45))
+            count = self.sim.n if self.show_walls else self.sim.n_fluid
+            sc.particles(self.view.pos, radius=self.radius, per_vertex_color=self.view.col, index_count=count)
+            sc.lines(self.edges, width=2.0, color=(0.2, 0.2, 0.2))
+            canvas.scene(sc)
+        self.bar.draw(canvas)
+        self.panel()
+
+    def panel(self):
+        g, c = self.gui, self.ctrl
+        st = c.status()
+        actions = []
+        lay = self.lay
+        # read-outs, top left over the empty part of the tank
+        g.begin("read-outs", 0.01, 0.01, min(0.36, 420 / self.W), 0.0)
+        g.text(f"t = {st['t']:.4f} s   step {st['step']}   dt = {st['dt']:.2e} s")
+        g.text(f"particles: {st['n_fluid']} fluid + {st['n'] - st['n_fluid']} wall = {st['n']}")
+        g.text(f"{st['steps_per_s']:.0f} steps/s   {st['sim_per_wall']:.3f} sim s per wall s")
+        g.text(f"display {st['fps']:.1f} fps   {st['steps_per_frame']} steps/frame"
+               f"{' (auto)' if st['auto_steps'] else ''}")
+        g.text(f"{st['method']}   C_S = {st['cs']:.3f}   viscosity x{st['visc_mult']:.3g}")
+        if st["state"] == "diverged":
+            lines = textwrap.wrap("DIVERGED: " + st["diverged"], 58)
+            for ln in lines[:6]:
+                g.text(ln, color=BAD_RGB)
+            g.text("r resets to t = 0; or change the model and resume", color=BAD_RGB)
+        elif st["state"] == "paused":
+            why = {"t_end": f" at t_end = {c.t_end:g} s (resume continues)", "user": ""}.get(st["pause_reason"], "")
+            g.text("stable: paused" + why, color=WARN_RGB)
+        else:
+            g.text("stable: running", color=OK_RGB)
+        if self.recorder is not None:
+            g.text(f"recording {self.recorder.path.name}: {self.recorder.n} frames", color=BAD_RGB)
+        g.end()
+
+        g.begin("sph-app controls", lay["panel_x"], 0.0, lay["panel_w"], 1.0)
+        g.text("Model (acts at the next step)", color=HEAD_RGB)
+        for k, m in enumerate(METHODS):
+            on = g.checkbox(f"{k + 1}: {m}", m == st["method"])
+            if on and m != st["method"]:
+                actions.append(("method", m))
+        restart = g.checkbox("method change restarts at t = 0", st["restart_on_method"])
+        if restart != st["restart_on_method"]:
+            actions.append(("restart_on_method", restart))
+        g.text("  now a method change " + ("restarts from t = 0" if st["restart_on_method"]
+                                           else "continues from this state"))
+        cs = g.slider_float("C_S (present)", st["cs"], *gs.CS_RANGE)
+        if abs(cs - st["cs"]) > 1e-6:
+            actions.append(("cs", cs))
+        u0 = gs.mult_to_log_visc(st["visc_mult"])
+        u = g.slider_float("log10 visc mult", u0, math.log10(gs.VISC_RANGE[0]), math.log10(gs.VISC_RANGE[1]))
+        if abs(u - u0) > 1e-6:
+            actions.append(("visc", gs.log_visc_to_mult(u)))
+        g.text(f"  viscosity x{st['visc_mult']:.3g}" + (" (the method's default)" if st["visc_default"]
+                                                         else " (set here)"))
+        if not st["visc_default"] and g.button("viscosity: method default"):
+            actions.append(("visc_default", None))
+        g.text("Run", color=HEAD_RGB)
+        if g.button("Resume (space)" if c.paused else "Pause (space)"):
+            actions.append(("toggle_pause", None))
+        if g.button("Single step"):
+            actions.append(("step", None))
+        if g.button("Reset to t = 0 (r)"):
+            actions.append(("reset", None))
+        spf = g.slider_int("steps/frame", st["steps_per_frame"], *gs.SPF_RANGE)
+        if spf != st["steps_per_frame"]:
+            actions.append(("steps_per_frame", spf))
+        auto = g.checkbox(f"auto steps/frame (keep >= {gs.MIN_FPS:.0f} fps)", st["auto_steps"])
+        if auto != st["auto_steps"]:
+            actions.append(("steps_per_frame", "auto" if auto else st["steps_per_frame"]))
+        if g.button("Save frame as PNG (s)"):
+            actions.append(("save", None))
+        if g.button("Stop recording" if self.recorder is not None else "Record video"):
+            actions.append(("record", None))
+        g.text("Colour", color=HEAD_RGB)
+        for f in gs.FIELDS:
+            on = g.checkbox(f"{gs.FIELD_NAMES[f]}  {gs.FIELD_LABELS[f]}", f == st["field"])
+            if on and f != st["field"]:
+                actions.append(("field", f))
+        ar = g.checkbox("auto range (fluid min .. max)", c.auto_range)
+        if ar != c.auto_range:
+            actions.append(("auto_range", ar))
+        lo, hi = st["range"]
+        g.text(f"  scale {tick_text(lo)} (blue) .. {tick_text(hi)} (red) {gs.FIELD_LABELS[st['field']].split()[-1]}")
+        if self.sim.dim == 3:
+            show = g.checkbox("show wall particles", self.show_walls)
+            self.show_walls = show
+            g.text("mouse: left-drag orbits, right-drag zooms; arrows too")
+        g.text("Keys", color=HEAD_RGB)
+        for ln in textwrap.wrap(gs.HELP_LINE[len("keys: "):], 56):
+            g.text(ln)
+        if self.keytap is None and not self.offscreen:
+            g.text("(1/2/3 need X11 here: use the method boxes)")
+        g.end()
+        for a in actions:
+            c.apply(*a)
+
+    # ---- frame-end requests
+    def save_frame(self) -> Path:
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        s = self.sim
+        path = unique_path(self.out_dir, f"{self.scene.name}_{s.params.method}_t{s.t:.4f}s", ".png")
+        self.window.save_image(str(path))
+        self.saved.append(path)
+        self.ctrl.log("saved", path=str(path))
+        print(f"sph-app: saved {path}", file=sys.stderr)
+        return path
+
+    def toggle_record(self):
+        if self.recorder is None:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            s = self.sim
+            self.recorder = Recorder(unique_path(self.out_dir, f"{self.scene.name}_{s.params.method}"
+                                                 f"_t{s.t:.4f}s_video", ""))
+            self.ctrl.log("record_start", path=str(self.recorder.path))
+        else:
+            self.recorder.close()
+            self.ctrl.log("record_stop", path=str(self.recorder.path), frames=self.recorder.n)
+            print(f"sph-app: recorded {self.recorder.n} frames to {self.recorder.path}", file=sys.stderr)
+            self.recorder = None
+
+    # ---- main loop
+    def run(self) -> int:
+        self.open()
+        ctrl = self.ctrl
+        t_start = time.perf_counter()
+        t_prev = t_start
+        last_status = -1.0
+        dt = 0.0
+        while not self.quit:
+            if not self.offscreen and not self.window.running:
+                break
+            now = time.perf_counter()
+            wall = now - t_start
+            self.poll_input(dt)
+            if self.script is not None:
+                for action, value in self.script.due(ctrl.frames, wall, self.sim.t):
+                    ctrl.log("script", action=action, value=value)
+                    if action == "key":
+                        self.handle_key(" " if value == "space" else str(value))
+                    else:
+                        ctrl.apply(action, value)
+            ctrl.run_frame()
+            ta = time.perf_counter()
+            self.draw()
+            tb = time.perf_counter()
+            for req in ctrl.take_requests():
+                if req == "save":
+                    self.save_frame()
+                elif req == "record":
+                    self.toggle_record()
+                elif req == "quit":
+                    self.quit = True
+            if self.recorder is not None:
+                self.recorder.add(window_image(self.window))
+            tc = time.perf_counter()
+            if not self.offscreen:
+                self.window.show()
+            t1 = time.perf_counter()
+            self._draw_ema = _ema(self._draw_ema, tb - ta)
+            self._show_ema = _ema(self._show_ema, t1 - tc)
+            dt = t1 - t_prev
+            t_prev = t1
+            ctrl.frame_done(dt)
+            self.frame_times.append(dt)
+            if wall - last_status >= 0.5:
+                last_status = wall
+                st = ctrl.status()
+                ctrl.log("status", **{k: st[k] for k in ("state", "dt", "method", "cs", "visc_mult", "field",
+                                                         "steps_per_frame", "auto_steps", "fps", "steps_per_s",
+                                                         "sim_per_wall", "step_time", "draw_time")},
+                         panel_time=self._draw_ema, show_time=self._show_ema)
+            if self.max_frames is not None and ctrl.frames >= self.max_frames:
+                self.quit = True
+        return self.close(time.perf_counter() - t_start)
+
+    def close(self, wall: float) -> int:
+        if self.recorder is not None:
+            self.toggle_record()
+        ctrl = self.ctrl
+        ft = np.asarray(self.frame_times[5:] or self.frame_times or [0.0])
+        mean_fps = 1.0 / ft.mean() if ft.mean() > 0 else 0.0
+        st = ctrl.status()
+        ctrl.log("quit", frames=ctrl.frames, wall=wall, mean_fps=mean_fps,
+                 slowest_frame_s=float(ft.max()), **ctrl.model())
+        print(f"sph-app: window closed at t = {self.sim.t:.4g} s (step {self.sim.step_count}, {st['method']}); "
+              f"{ctrl.frames} frames, {mean_fps:.1f} fps on average", file=sys.stderr)
+        if self.keytap is not None:
+            self.keytap.close()
+        with contextlib.suppress(Exception):
+            self.window.destroy()
+        return EXIT_OK
+
+
+def _ema(old, new, a=0.2):
+    return new if old is None else (1 - a) * old + a * new
+
+
+def gs_keytap(title: str):
+    from .gui_x11 import KeyTap
+    try:
+        return KeyTap.open(title)
+    except Exception:  # no usable Xlib: the method boxes remain
+        return None
+
+
+class _JsonLog:
+    def __init__(self, path: str | None):
+        self.f = open(path, "w") if path else None
+        self.t0 = time.perf_counter()
+
+    def __call__(self, rec: dict):
+        if self.f is not None:
+            rec = {"wall": round(time.perf_counter() - self.t0, 4), **rec}
+            self.f.write(json.dumps(rec, default=_json_default) + "\n")
+            self.f.flush()
+
+    def close(self):
+        if self.f is not None:
+            self.f.close()
+
+
+def _json_default(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    return str(o)
+
+
+def run_gui(cfg: dict, args) -> int:
+    """The window; returns the exit status (0, or 2 where no window can open)."""
+    from solver import Simulation
+    offscreen = bool(getattr(args, "gui_offscreen", False))
+    script_path = getattr(args, "gui_script", None)
+    if script_path:
+        p = Path(script_path)
+        if not p.is_file():
+            raise ConfigError("--gui-script", script_path, "an existing file of timed actions")
+        try:
+            args._gui_script_items = gs.parse_script(p.read_text(), str(p))
+        except gs.ScriptError as e:
+            raise ConfigError("--gui-script", str(p), str(e)) from None
+    if (os.cpu_count() or 1) <= 4:
+        # Mesa's CPU Vulkan (lavapipe) would start a render thread per core, fighting the solver's
+        # threads for a few cores: one render thread draws this window fastest (2 cores: 1.7 x the steps/s)
+        os.environ.setdefault("LP_NUM_THREADS", "1")
+    run = cfg["run"]
+    backend.use(run["arch"], run["precision"], run["threads"])
+    why = vulkan_problem()
+    if why is None and not offscreen:
+        from .gui_x11 import display_problem
+        why = display_problem()
+    if why is not None:
+        return _no_window(why)
+    scene_obj = cfgmod.build_scene(cfg)
+    sim = Simulation(scene_obj, cfgmod.build_params(cfg))
+    log = _JsonLog(getattr(args, "gui_log", None))
+    spf = getattr(args, "steps_per_frame", None)
+    ctrl = gs.GuiController(sim, ranges=gs.default_ranges(scene_obj, cfg["render"]["vmax"]),
+                            t_end=cfg["time"]["t_end"], log=log,
+                            steps_per_frame=None if spf in (None, "auto") else int(spf))
+    app = GuiApp(cfg, scene_obj, sim, ctrl, args)
+    try:
+        try:
+            return app.run()
+        except RuntimeError as e:  # GGUI could not create its window or swap chain
+            if "Vulkan" in str(e) or "GGUI" in str(e) or "GLFW" in str(e):
+                return _no_window(str(e))
+            raise
+    finally:
+        log.close()

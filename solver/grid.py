@@ -1,15 +1,20 @@
-"""Uniform neighbour grid of cell size >= 2h, rebuilt every step by a counting sort.
+"""Uniform neighbour grid, rebuilt every step by a counting sort.
 
+Cells have size 2h / reach (reach = 1: cells of 2h and a 3-cell stencil per axis;
+reach = 2: cells of h and a 5-cell stencil, which scans 25 h^2 instead of 36 h^2
+in 2D and 125 h^3 instead of 216 h^3 in 3D for the same neighbours).
 Particles are binned into cells, counted, prefix-summed and scattered so that
 the particles of cell c sit at [start[c], start[c+1]). Linear cell index runs
-x-fastest, so on a non-periodic x axis the three cells x-1, x, x+1 of one row
-are one contiguous range: a 2D neighbour search scans 3 ranges, 3D scans 9.
+x-fastest, so on a non-periodic x axis the cells of one stencil row are one
+contiguous range: a 2D search scans 2 reach + 1 ranges, 3D (2 reach + 1)^2.
+A grid indexes one block of particles, [offset, offset + n): the solver keeps one
+grid for the fluid, rebuilt every step, and one for the fixed walls, built once.
 Cost is linear in N. On the CPU the scatter runs serially, which keeps the
 order inside a cell stable (runs are bit-reproducible, resume equals an
 uninterrupted run); on a GPU it uses atomics.
 
 Periodic axes (physics.md 3.8): positions wrap into [lo, hi), the cell count
-along the axis is floor(L / 2h) >= 3, and distances use the minimum image.
+along the axis is floor(L / cell) >= 2 reach + 1, and distances use the minimum image.
 """
 
 
@@ -20,45 +25,52 @@ import taichi as ti
 from .errors import ConfigError
 
 MAX_CELLS = 1 << 26  # 64 M cells = 512 MB of i32 cell tables: more is a mistake in the domain
+SCAN_BLOCK = 4096  # cells per block of the two-level prefix sum
 
 
 @ti.data_oriented
 class NeighbourGrid:
-    def __init__(self, dim: int, lo, hi, periodic, h: float, capacity: int, serial_scatter: bool = True):
+    def __init__(self, dim: int, lo, hi, periodic, h: float, capacity: int, offset: int = 0,
+                 serial_scatter: bool = True, reach: int = 1):
         self.dim = dim
         self.lo = tuple(float(v) for v in lo)
         self.L = tuple(float(b - a) for a, b in zip(lo, hi))
         self.periodic = tuple(bool(p) for p in periodic)
         self.support = 2.0 * h
+        self.reach = reach
+        self.width = 2 * reach + 1  # stencil cells per axis
+        cell = self.support / reach
         n, size = [], []
         for k in range(dim):
             if self.periodic[k]:
-                nk = int(math.floor(self.L[k] / self.support + 1e-9))
-                if nk < 3:
+                nk = int(math.floor(self.L[k] / cell + 1e-9))
+                if nk < self.width:
                     raise ConfigError(f"scene.periodic[{k}]", self.L[k],
                                       f"a periodic length of at least 3 x 2h = {3 * self.support:.4g} m")
                 n.append(nk)
                 size.append(self.L[k] / nk)
             else:
-                n.append(max(1, int(math.ceil(self.L[k] / self.support - 1e-9))))
-                size.append(self.support)
+                n.append(max(1, int(math.ceil(self.L[k] / cell - 1e-9))))
+                size.append(cell)
         self.n_axis = tuple(n)
         self.cell_size = tuple(size)
         self.n_cells = int(math.prod(n))
         if self.n_cells > MAX_CELLS:
             raise ConfigError("scene.box", f"{self.n_cells} cells",
                               f"a domain of at most {MAX_CELLS} cells of size 2h (shrink the box or raise dx)")
-        self.capacity = capacity
+        self.capacity = max(capacity, 1)
+        self.offset = offset  # index of this grid's first particle in the particle arrays
         self.serial_scatter = serial_scatter
-        # x non-periodic: 3^(dim-1) row ranges of 3 cells; x periodic: 3^dim single cells
-        self.n_segments = 3 ** (dim - 1) if not self.periodic[0] else 3**dim
+        # x non-periodic: width^(dim-1) row ranges of width cells; x periodic: width^dim single cells
+        self.n_segments = self.width ** (dim - 1) if not self.periodic[0] else self.width**dim
+        self.n_blocks = (self.n_cells + SCAN_BLOCK - 1) // SCAN_BLOCK
+        self.block_start = ti.field(ti.i32, self.n_blocks + 1)
         self.seg_first_axis = 0 if self.periodic[0] else 1  # axes enumerated per segment
         self.cell_start = ti.field(ti.i32, self.n_cells + 1)
         self.cell_count = ti.field(ti.i32, self.n_cells)
         self.cell_fill = ti.field(ti.i32, self.n_cells)
-        self.cell_fluid = ti.field(ti.i32, self.n_cells)
-        self.cell_of = ti.field(ti.i32, capacity)
-        self.perm = ti.field(ti.i32, capacity)
+        self.cell_of = ti.field(ti.i32, self.capacity)
+        self.perm = ti.field(ti.i32, self.capacity)
 
     # ------------------------------------------------------------ functions
     @ti.func
@@ -77,30 +89,37 @@ class NeighbourGrid:
         return lin
 
     @ti.func
-    def segment(self, c, s):
-        """Particle index range [b0, b1) of neighbour segment s of cell c."""
+    def segment_cells(self, c, s):
+        """Linear cell range [l0, l1] of stencil segment s around cell c; ok is False outside the domain."""
         cc = c
         ok = True
         rest = s
         for k in ti.static(range(self.seg_first_axis, self.dim)):
-            ck = c[k] + rest % 3 - 1
-            rest = rest // 3
+            ck = c[k] + rest % self.width - self.reach
+            rest = rest // self.width
             if ti.static(self.periodic[k]):
                 ck = (ck + self.n_axis[k]) % self.n_axis[k]
             else:
                 ok = ok and 0 <= ck < self.n_axis[k]
             cc[k] = ck
+        l0, l1 = 0, 0
+        if ti.static(self.periodic[0]):
+            l0 = self.linear(cc)
+            l1 = l0
+        else:
+            cc[0] = ti.max(c[0] - self.reach, 0)
+            l0 = self.linear(cc)
+            cc[0] = ti.min(c[0] + self.reach, self.n_axis[0] - 1)
+            l1 = self.linear(cc)
+        return ok, l0, l1
+
+    @ti.func
+    def segment(self, c, s):
+        """Particle index range [b0, b1) of neighbour segment s of cell c."""
+        ok, l0, l1 = self.segment_cells(c, s)
         b0, b1 = 0, 0
         if ok:
-            if ti.static(self.periodic[0]):
-                lin = self.linear(cc)
-                b0, b1 = self.cell_start[lin], self.cell_start[lin + 1]
-            else:
-                cc[0] = ti.max(c[0] - 1, 0)
-                l0 = self.linear(cc)
-                cc[0] = ti.min(c[0] + 1, self.n_axis[0] - 1)
-                l1 = self.linear(cc)
-                b0, b1 = self.cell_start[l0], self.cell_start[l1 + 1]
+            b0, b1 = self.cell_start[l0] + self.offset, self.cell_start[l1 + 1] + self.offset
         return b0, b1
 
     @ti.func
@@ -121,49 +140,49 @@ class NeighbourGrid:
 
     # ------------------------------------------------------------ kernels
     @ti.kernel
-    def build(self, x: ti.template(), kind: ti.template(), n: ti.i32):
-        """Bin, count, prefix-sum and scatter: perm[dst] = source index, sorted by cell."""
+    def build(self, x: ti.template(), n: ti.i32):
+        """Bin, count, prefix-sum and scatter particles offset .. offset + n - 1 of x:
+        perm[k] = the (absolute) index of the k-th particle in cell order."""
         for c in range(self.n_cells):
             self.cell_count[c] = 0
             self.cell_fill[c] = 0
-            self.cell_fluid[c] = 0
         for i in range(n):
-            c = self.linear(self.cell_coord(x[i]))
+            c = self.linear(self.cell_coord(x[self.offset + i]))
             self.cell_of[i] = c
             ti.atomic_add(self.cell_count[c], 1)
-            if kind[i] == 0:
-                ti.atomic_add(self.cell_fluid[c], 1)
-        self.cell_start[0] = 0
+        # two-level exclusive prefix sum: block totals in parallel, a short serial scan, blocks in parallel
+        for blk in range(self.n_blocks):
+            total = 0
+            for c in range(blk * SCAN_BLOCK, ti.min((blk + 1) * SCAN_BLOCK, self.n_cells)):
+                total += self.cell_count[c]
+            self.block_start[blk + 1] = total
+        self.block_start[0] = 0
         ti.loop_config(serialize=True)
-        for c in range(self.n_cells):
-            self.cell_start[c + 1] = self.cell_start[c] + self.cell_count[c]
+        for blk in range(self.n_blocks):
+            self.block_start[blk + 1] += self.block_start[blk]
+        for blk in range(self.n_blocks):
+            run = self.block_start[blk]
+            for c in range(blk * SCAN_BLOCK, ti.min((blk + 1) * SCAN_BLOCK, self.n_cells)):
+                self.cell_start[c] = run
+                run += self.cell_count[c]
+        self.cell_start[self.n_cells] = self.block_start[self.n_blocks]
         if ti.static(self.serial_scatter):
             ti.loop_config(serialize=True)
             for i in range(n):
                 c = self.cell_of[i]
-                self.perm[self.cell_start[c] + self.cell_fill[c]] = i
+                self.perm[self.cell_start[c] + self.cell_fill[c]] = self.offset + i
                 self.cell_fill[c] += 1
         else:
             for i in range(n):
                 c = self.cell_of[i]
-                self.perm[self.cell_start[c] + ti.atomic_add(self.cell_fill[c], 1)] = i
+                self.perm[self.cell_start[c] + ti.atomic_add(self.cell_fill[c], 1)] = self.offset + i
 
     @ti.func
-    def has_fluid_near(self, c) -> bool:
-        """Whether any cell of the 3^dim block around c holds a fluid particle."""
+    def has_particles_near(self, c) -> bool:
+        """Whether any cell of the stencil around c holds a particle of this grid (2 reads a segment)."""
         total = 0
-        for s in range(3**self.dim):
-            cc = c
-            ok = True
-            rest = s
-            for k in ti.static(range(self.dim)):
-                ck = c[k] + rest % 3 - 1
-                rest = rest // 3
-                if ti.static(self.periodic[k]):
-                    ck = (ck + self.n_axis[k]) % self.n_axis[k]
-                else:
-                    ok = ok and 0 <= ck < self.n_axis[k]
-                cc[k] = ck
+        for s in range(self.n_segments):
+            ok, l0, l1 = self.segment_cells(c, s)
             if ok:
-                total += self.cell_fluid[self.linear(cc)]
+                total += self.cell_start[l1 + 1] - self.cell_start[l0]
         return total > 0

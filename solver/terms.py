@@ -19,10 +19,11 @@ def pressure(m_b, pa_over_rho2, pb_over_rho2, gW):
 
 
 @ti.func
-def laminar(m_b, nu_m, rho_a, rho_b, r_ab, r2, eta2, gW, v_ab):
+def laminar(m_b, nu_m, inv_rho_sum, r_ab, r2, eta2, gW, v_ab):
     """dv_a/dt += m_b (mu_a + mu_b) (r_ab . gW) / (rho_a rho_b (r^2 + 0.01 h^2)) v_ab,
-    mu = rho nu m   (Morris et al. 1997, physics.md 3.4)"""
-    return m_b * nu_m * (rho_a + rho_b) / (rho_a * rho_b) * r_ab.dot(gW) / (r2 + eta2) * v_ab
+    mu = rho nu m, so (mu_a + mu_b) / (rho_a rho_b) = nu m (1/rho_a + 1/rho_b) = nu_m inv_rho_sum
+    (Morris et al. 1997, physics.md 3.4)"""
+    return m_b * nu_m * inv_rho_sum * r_ab.dot(gW) / (r2 + eta2) * v_ab
 
 
 @ti.func
