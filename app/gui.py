@@ -49,6 +49,7 @@ PANEL_PX = (400, 0.34)     # panel width: 400 px, at most 34 % of the window
 BAR_PX = 96                # colour bar column: bar, ticks and tick labels
 BAR_SEGMENTS = 64
 VIDEO_FPS = 25
+IMGUI_INI = "imgui.ini"
 
 
 # ---------------------------------------------------------------- availability
@@ -262,7 +263,7 @@ class ColourBar:
     def segments(self, lo: float, hi: float) -> list:
         x0, y0, x1, y1 = self.lay["bar"]
         segs = [((x0, y0), (x1, y0)), ((x1, y0), (x1, y1)), ((x1, y1), (x0, y1)), ((x0, y1), (x0, y0))]
-        size = 9.0
+        size = 11.0
         for k in range(5):
             f = k / 4
             y = y0 + (y1 - y0) * f
@@ -427,6 +428,7 @@ class GuiApp:
         self.quit = False
         self.frame_times = []
         self._draw_ema = self._show_ema = None
+        self._had_ini = os.path.exists(IMGUI_INI)
 
     # ---- set-up
     def open(self):
@@ -439,7 +441,8 @@ class GuiApp:
         self.bar = ColourBar(self.lay)
         r = self.cfg["render"]
         if dim == 2:
-            self.radius = r["radius_factor"] * self.scene.dx * self.lay["scale"] / self.H
+            # at least 0.75 dx: discs of a square lattice then leave no uncovered pixel between them
+            self.radius = max(r["radius_factor"], 0.75) * self.scene.dx * self.lay["scale"] / self.H
         else:
             self.radius = r["radius_factor"] * self.scene.dx
             self.scene3d = self.window.get_scene()
@@ -589,11 +592,16 @@ class GuiApp:
             c.apply(*a)
 
     # ---- frame-end requests
-    def save_frame(self) -> Path:
+    def save_frame(self, img=None) -> Path:
+        """The frame as drawn (panel included) to a PNG in --gui-out."""
         self.out_dir.mkdir(parents=True, exist_ok=True)
         s = self.sim
         path = unique_path(self.out_dir, f"{self.scene.name}_{s.params.method}_t{s.t:.4f}s", ".png")
-        self.window.save_image(str(path))
+        if img is None:
+            self.window.save_image(str(path))
+        else:
+            from .render import write_png
+            write_png(path, img)
         self.saved.append(path)
         self.ctrl.log("saved", path=str(path))
         print(f"sph-app: saved {path}", file=sys.stderr)
@@ -637,16 +645,18 @@ class GuiApp:
             ta = time.perf_counter()
             self.draw()
             tb = time.perf_counter()
+            tc = time.perf_counter()
+            # offscreen, reading the image back ends the frame (as show() does in a window)
+            img = window_image(self.window) if self.offscreen else None
             for req in ctrl.take_requests():
                 if req == "save":
-                    self.save_frame()
+                    self.save_frame(img)
                 elif req == "record":
                     self.toggle_record()
                 elif req == "quit":
                     self.quit = True
             if self.recorder is not None:
-                self.recorder.add(window_image(self.window))
-            tc = time.perf_counter()
+                self.recorder.add(img if img is not None else window_image(self.window))
             if not self.offscreen:
                 self.window.show()
             t1 = time.perf_counter()
@@ -682,6 +692,9 @@ class GuiApp:
             self.keytap.close()
         with contextlib.suppress(Exception):
             self.window.destroy()
+        if not self._had_ini:  # Dear ImGui leaves its window positions in ./imgui.ini: not ours to keep
+            with contextlib.suppress(OSError):
+                os.remove(IMGUI_INI)
         return EXIT_OK
 
 

@@ -82,6 +82,16 @@ class NeighbourGrid:
         return c
 
     @ti.func
+    def coord_of(self, lin):
+        """Cell coordinates of a linear cell index (inverse of linear)."""
+        c = ti.Vector.zero(ti.i32, self.dim)
+        rest = lin
+        for k in ti.static(range(self.dim)):
+            c[k] = rest % self.n_axis[k]
+            rest = rest // self.n_axis[k]
+        return c
+
+    @ti.func
     def linear(self, c):
         lin = c[self.dim - 1]
         for k in ti.static(range(self.dim - 2, -1, -1)):

@@ -121,6 +121,10 @@ class Simulation:
         self.inv_rho = ti.field(real, N)  # 1 / rho
         self.v_ghost = vec.field(shape=N)
         self.stats = ti.field(real, N_STATS)
+        self.wall_wet = ti.field(ti.i32, self.wgrid.n_cells)  # 1 where a wall cell had fluid near last prepass
+        self.wall_cells = ti.field(ti.i32, max(self.nw, 1))  # the non-empty wall cells (built once)
+        self.n_wall_cells = 0
+        self.fluid_lo, self.fluid_hi = vec.field(shape=()), vec.field(shape=())  # bounding box of the fluid
         self.first_out = ti.field(ti.i32, ())
 
         self.t = 0.0
@@ -172,6 +176,10 @@ class Simulation:
         if self.nw > 0:
             self.wgrid.build(self.x_n, self.nw)
             self._gather(self.wgrid.perm, self.nf, self.nw)
+            cells = np.flatnonzero(np.diff(self.wgrid.cell_start.to_numpy()) > 0).astype(np.int32)
+            self.wall_cells.from_numpy(np.pad(cells, (0, self.wall_cells.shape[0] - len(cells))))
+            self.n_wall_cells = len(cells)
+        self._init_walls()
         self._sort()
         if grad_v is None:
             # grad v of the initial state: one _update with dt = 0 (computes it, moves nothing)
@@ -180,9 +188,19 @@ class Simulation:
             self._update(0.0, 0.0)
             self._sort()
 
+    @ti.kernel
+    def _init_walls(self):
+        """Walls carry no eddy viscosity or SPS stress; every wall cell starts as wet once (full first prepass)."""
+        for a in range(self.nf, self.n):
+            self.nu_t[a] = 0.0
+            self.tau_r2[a] = ti.Matrix.zero(float, self.dim, self.dim)
+        for c in range(self.wgrid.n_cells):
+            self.wall_wet[c] = 1
+
     def _sort(self):
         self.fgrid.build(self.x_n, self.nf)
         self._gather(self.fgrid.perm, 0, self.nf)
+        self._fluid_box()
 
     @ti.kernel
     def _gather(self, perm: ti.template(), base: ti.i32, n: ti.i32):
@@ -209,32 +227,60 @@ class Simulation:
             self.nu_t[a] = nu_t
             self.tau_r2[a] = T * inv_rho * inv_rho
             self._pair_factors(a, inv_rho)
-        for a in range(self.nf, self.n):
-            xa = self.x[a]
-            ca = self.fgrid.cell_coord(xa)
-            sW, spW = 0.0, 0.0
-            srW = ti.Vector.zero(float, self.dim)
-            svW = ti.Vector.zero(float, self.dim)
-            if self.fgrid.has_particles_near(ca):  # most wall particles of a tall tank are dry
-                for s in range(self.fgrid.n_segments):
-                    b0, b1 = self.fgrid.segment(ca, s)
-                    for b in range(b0, b1):
-                        r_wf = self.fgrid.min_image(xa - self.x[b])
-                        q = r_wf.norm() / self.h
-                        if q < K.SUPPORT:
-                            W = K.w(q, self.w_norm)
-                            sW += W
-                            spW += self.p[b] * W
-                            srW += self.rho[b] * W * r_wf
-                            svW += self.v[b] * W
-            p_w, rho_w, v_g = walls.wall_state(sW, spW, srW, svW, ti.Vector(self.body), self.v[a], self.rho0,
-                                                 self.B)
-            self.p[a] = p_w
-            self.rho[a] = rho_w
-            self.v_ghost[a] = v_g
-            self.nu_t[a] = 0.0
-            self.tau_r2[a] = ti.Matrix.zero(float, self.dim, self.dim)
-            self._pair_factors(a, 1.0 / rho_w)
+        for k in range(self.n_wall_cells):  # walls cell by cell: one dryness test per non-empty cell
+            c = self.wall_cells[k]
+            w0, w1 = self.wgrid.cell_start[c] + self.nf, self.wgrid.cell_start[c + 1] + self.nf
+            wet = 0
+            if self._near_fluid_box(self.wgrid.coord_of(c)):
+                wet = 1 if self.fgrid.has_particles_near(self.fgrid.cell_coord(self.x[w0])) else 0
+            # most walls of a tall tank stay dry: their state is written when they dry out, then left alone
+            if wet == 1 or self.wall_wet[c] == 1:
+                for a in range(w0, w1):
+                    xa = self.x[a]
+                    ca = self.fgrid.cell_coord(xa)
+                    sW, spW = 0.0, 0.0
+                    srW = ti.Vector.zero(float, self.dim)
+                    svW = ti.Vector.zero(float, self.dim)
+                    if wet:
+                        for s in range(self.fgrid.n_segments):
+                            b0, b1 = self.fgrid.segment(ca, s)
+                            for b in range(b0, b1):
+                                r_wf = self.fgrid.min_image(xa - self.x[b])
+                                q = r_wf.norm() / self.h
+                                if q < K.SUPPORT:
+                                    W = K.w(q, self.w_norm)
+                                    sW += W
+                                    spW += self.p[b] * W
+                                    srW += self.rho[b] * W * r_wf
+                                    svW += self.v[b] * W
+                    p_w, rho_w, v_g = walls.wall_state(sW, spW, srW, svW, ti.Vector(self.body), self.v[a],
+                                                         self.rho0, self.B)
+                    self.p[a] = p_w
+                    self.rho[a] = rho_w
+                    self.v_ghost[a] = v_g
+                    self._pair_factors(a, 1.0 / rho_w)
+            self.wall_wet[c] = wet
+
+    @ti.func
+    def _near_fluid_box(self, cc):
+        """Whether wall cell cc lies within one stencil of the fluid's bounding box (a cheap dryness test)."""
+        near = True
+        for k in ti.static(range(self.dim)):
+            lo_k = self.wgrid.lo[k] + cc[k] * self.wgrid.cell_size[k]
+            hi_k = lo_k + self.wgrid.cell_size[k]
+            margin = 2.0 * K.SUPPORT * self.h
+            near = near and hi_k > self.fluid_lo[None][k] - margin and lo_k < self.fluid_hi[None][k] + margin
+        return near
+
+    @ti.kernel
+    def _fluid_box(self):
+        for k in ti.static(range(self.dim)):
+            self.fluid_lo[None][k] = 1e30
+            self.fluid_hi[None][k] = -1e30
+        for a in range(self.nf):
+            for k in ti.static(range(self.dim)):
+                ti.atomic_min(self.fluid_lo[None][k], self.x[a][k])
+                ti.atomic_max(self.fluid_hi[None][k], self.x[a][k])
 
     @ti.func
     def _pair_factors(self, a, inv_rho):

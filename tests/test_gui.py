@@ -1,0 +1,401 @@
+"""The interactive window: its controller without a window, its pieces, no-Vulkan / no-display exits,
+and a real window under Xvfb driven by xdotool (skipped where xvfb-run, xdotool or lavapipe are missing)."""
+import json
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app import gui_state as gs
+from solver import Params, Simulation, scene
+
+ROOT = Path(__file__).resolve().parents[1]
+LAVAPIPE = [p for p in ("/usr/share/vulkan/icd.d/lvp_icd.x86_64.json", "/usr/share/vulkan/icd.d/lvp_icd.json",
+                        "/usr/share/vulkan/icd.d/lvp_icd.aarch64.json") if os.path.exists(p)]
+COARSE = ["--preset", "dambreak", "--dx", "0.0073"]
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return Simulation(scene.dam_break(0.0073), Params(method="sph"))
+
+
+@pytest.fixture
+def ctrl(sim):
+    events = []
+    c = gs.GuiController(sim, ranges=gs.default_ranges(sim.scene), log=events.append, steps_per_frame=3)
+    c.events = events
+    c.set_restart_on_method(False)
+    yield c
+    sim.params.cs, sim.params.visc_mult, sim.params.dt_fixed = 0.1, None, None
+    sim.set_method("sph")
+    c.reset()
+
+
+def _x(sim):
+    return sim.snapshot().x
+
+
+# ---------------------------------------------------------------- the controller
+def test_sliders_set_the_running_model_clamped(ctrl, sim):
+    ctrl.apply("cs", 0.25)
+    assert sim.params.cs == 0.25
+    ctrl.apply("cs", 0.9)
+    assert sim.params.cs == gs.CS_RANGE[1]
+    ctrl.apply("cs", -1)
+    assert sim.params.cs == 0.0
+    assert sim.params.effective_visc_mult == 100.0  # sph's default
+    ctrl.apply("visc", gs.log_visc_to_mult(2.5))
+    assert sim.params.visc_mult == pytest.approx(10**2.5)
+    ctrl.apply("visc", 5000)
+    assert sim.params.visc_mult == 1000.0
+    ctrl.apply("visc", 0.1)
+    assert sim.params.visc_mult == 1.0
+    ctrl.apply("visc_default")
+    assert sim.params.visc_mult is None and sim.params.effective_visc_mult == 100.0
+    assert gs.log_visc_to_mult(0) == 1.0 and gs.log_visc_to_mult(3) == pytest.approx(1000.0)
+    assert gs.mult_to_log_visc(100.0) == pytest.approx(2.0)
+    assert [e["event"] for e in ctrl.events].count("cs") == 3
+
+
+def test_a_slider_change_acts_at_the_next_step(ctrl, sim):
+    ctrl.set_method("present")
+    for _ in range(30):
+        sim.step()
+    st = sim.state()
+    ctrl.apply("cs", 0.3)
+    ctrl.single_step()
+    with_sps = _x(sim)
+    sim.load_state(st)
+    ctrl.apply("cs", 0.0)
+    ctrl.single_step()
+    without = _x(sim)
+    sim.load_state(st)
+    ctrl.apply("visc", 1000)
+    ctrl.single_step()
+    viscous = _x(sim)
+    assert np.abs(with_sps - without).max() > 0  # the SPS stress of C_S = 0.3 moved the particles
+    assert np.abs(viscous - without).max() > 0
+
+
+def test_method_switch_continues_or_restarts(ctrl, sim):
+    x0 = _x(sim)
+    ctrl.run_frame()
+    ctrl.run_frame()
+    t1, s1 = sim.t, sim.step_count
+    assert s1 == 6 and t1 > 0
+    ctrl.apply("method", "xsph")  # continue from the current state
+    assert sim.params.method == "xsph" and (sim.t, sim.step_count) == (t1, s1)
+    ctrl.apply("restart_on_method", True)
+    ctrl.apply("method", 3)  # the key '3'
+    assert sim.params.method == "present" and sim.t == 0.0 and sim.step_count == 0
+    assert np.array_equal(_x(sim), x0)
+    assert sim.params.effective_visc_mult == 1.0  # an untouched multiplier follows the method
+    ev = [e for e in ctrl.events if e["event"] == "method"]
+    assert [(e["value"], e["restart"]) for e in ev] == [("xsph", False), ("present", True)]
+    with pytest.raises(ValueError):
+        ctrl.apply("method", "lbm")
+    with pytest.raises(ValueError):
+        ctrl.apply("method", 4)
+
+
+def test_reset_returns_to_t0_and_keeps_the_model(ctrl, sim):
+    x0 = _x(sim)
+    ctrl.apply("cs", 0.2)
+    for _ in range(3):
+        ctrl.run_frame()
+    assert sim.t > 0
+    ctrl.apply("reset")
+    assert sim.t == 0.0 and sim.step_count == 0 and sim.params.cs == 0.2
+    assert np.array_equal(_x(sim), x0)
+    ctrl.run_frame()
+    assert sim.step_count == 3  # still running
+
+
+def test_pause_and_single_step(ctrl, sim):
+    ctrl.apply("toggle_pause")
+    assert ctrl.paused and ctrl.run_frame() == 0 and sim.step_count == 0
+    ctrl.apply("step")
+    assert sim.step_count == 1 and ctrl.paused
+    assert ctrl.run_frame() == 0 and sim.step_count == 1
+    ctrl.apply("resume")
+    assert ctrl.run_frame() == 3 and sim.step_count == 4
+    ctrl.apply("steps_per_frame", 7)
+    assert ctrl.run_frame() == 7 and not ctrl.auto_steps
+    assert ctrl.status()["state"] == "running"
+
+
+def test_divergence_turns_the_status_red_and_reset_recovers(ctrl, sim):
+    ctrl.run_frame()
+    sim.params.dt_fixed = 30 * sim.dt_cfl  # far beyond the acoustic limit
+    ctrl.apply("steps_per_frame", 50)
+    for _ in range(20):
+        ctrl.run_frame()
+        if ctrl.diverged:
+            break
+    st = ctrl.status()
+    assert st["state"] == "diverged" and "diverged at t =" in st["diverged"] and ctrl.paused
+    t_bad = sim.t
+    assert ctrl.run_frame() == 0 and sim.t == t_bad  # stays put, the window stays open
+    assert np.all(np.isfinite(_x(sim)))  # the state before the failing step
+    assert any(e["event"] == "diverged" for e in ctrl.events)
+    sim.params.dt_fixed = None
+    ctrl.apply("reset")
+    assert ctrl.status()["state"] == "running" and ctrl.diverged is None and sim.t == 0.0
+    assert ctrl.run_frame() == 50
+
+
+def test_auto_steps_per_frame_keeps_the_frame_rate():
+    class Clock:
+        now = 0.0
+
+        def __call__(self):
+            return self.now
+
+    class FakeSim:  # each step costs 2 ms of the fake clock
+        n, n_fluid, t, step_count, dt, compile_time = 10, 5, 0.0, 0, 1e-4, 0.1
+        params = Params(method="sph")
+
+        def state(self):
+            return {}
+
+        def step(self):
+            clock.now += 0.002
+            self.t += self.dt
+            self.step_count += 1
+
+    clock = Clock()
+    c = gs.GuiController(FakeSim(), clock=clock)
+    assert c.auto_steps and c.steps_per_frame == 1
+    draw = 0.015
+    for _ in range(60):
+        t0 = clock.now
+        c.run_frame()
+        clock.now += draw
+        c.frame_done(clock.now - t0)
+    # (1 / 25 s - 15 ms) / 2 ms = 12 steps: 39 ms frames, 25.6 fps
+    assert c.steps_per_frame == 12
+    assert c.rates()["fps"] >= gs.MIN_FPS and c.rates()["steps_per_s"] == pytest.approx(12 / 0.039, rel=0.02)
+    draw = 0.035  # drawing got slower: shrink at once
+    t0 = clock.now
+    c.run_frame()
+    clock.now += draw
+    c.frame_done(clock.now - t0)
+    for _ in range(10):
+        t0 = clock.now
+        c.run_frame()
+        clock.now += draw
+        c.frame_done(clock.now - t0)
+    assert c.steps_per_frame <= 3
+
+
+def test_t_end_pauses_once(sim):
+    c = gs.GuiController(sim, t_end=2e-4, steps_per_frame=5)
+    for _ in range(4):
+        c.run_frame()
+    assert c.paused and c.pause_reason == "t_end" and sim.t >= 2e-4
+    c.resume()
+    assert c.run_frame() == 5
+    c.reset()
+
+
+def test_keys_field_and_requests(ctrl):
+    assert gs.key_action(" ") == ("toggle_pause", None) and gs.key_action("Escape") == ("quit", None)
+    assert gs.key_action("x") is None
+    for k in ("s", "q"):
+        ctrl.apply(*gs.key_action(k))
+    assert ctrl.take_requests() == ["save", "quit"] and ctrl.take_requests() == []
+    ctrl.apply("field", "pressure")
+    assert ctrl.status()["field"] == "pressure" and ctrl.status()["range"][1] > 5000  # 2 rho0 g H
+    ctrl.apply("auto_range", "on")
+    ctrl.observe_range(10.0, 20.0)
+    assert ctrl.status()["range"] == (10.0, 20.0)
+    ctrl.apply("auto_range", False)
+    assert ctrl.status()["range"] == ctrl.default_ranges["pressure"]
+    r = gs.default_ranges(ctrl.sim.scene)
+    assert r["density"][0] == 1000.0 and 1000.0 < r["density"][1] < 1020.0 and r["nu_t"] == pytest.approx((0.0, 1e-4))
+    with pytest.raises(ValueError):
+        ctrl.apply("field", "vorticity")
+    with pytest.raises(ValueError):
+        ctrl.apply("fly")
+
+
+def test_script_parsing_and_timing():
+    items = gs.parse_script("# comment\n5 cs 0.2\n1.5s method present\nt=0.01 key space\n\n90 quit\n")
+    assert items == [("frame", 5, "cs", 0.2), ("wall", 1.5, "method", "present"), ("sim", 0.01, "key", "space"),
+                     ("frame", 90, "quit", None)]
+    p = gs.ScriptPlayer(items)
+    assert p.due(4, 9.0, 1.0) == []
+    assert p.due(5, 0.0, 0.0) == [("cs", 0.2)]
+    assert p.due(6, 1.6, 0.0) == [("method", "present")]
+    assert p.due(7, 1.7, 0.02) == [("key", "space")]
+    assert p.due(90, 2.0, 0.02) == [("quit", None)] and p.done
+    for bad in ("5", "x cs 1", "5 fly", "5 key", "1 cs 1 2"):
+        with pytest.raises(gs.ScriptError):
+            gs.parse_script(bad)
+
+
+# ---------------------------------------------------------------- drawing helpers (no window)
+def test_layout_letterboxes_the_view_left_of_the_colour_bar_and_panel():
+    from app import gui
+    lay = gui.layout(1280, 720, (-0.02, -0.02), (0.6, 0.6))
+    assert lay["panel_px"] == 400 and lay["plot_w"] == 1280 - 400 - gui.BAR_PX
+    u, v = gui.world_to_canvas(lay, np.array([-0.02, 0.6]), np.array([-0.02, 0.6]))
+    assert u[0] >= 0 and u[1] * 1280 <= lay["plot_w"] + 1e-6 and lay["bar"][0] > lay["plot_w"]
+    assert v[0] == pytest.approx(0.0) and v[1] == pytest.approx(1.0)  # height-limited, aspect kept
+    assert (u[1] - u[0]) * 1280 == pytest.approx((v[1] - v[0]) * 720)
+    assert gui.tick_text(0) == "0" and gui.tick_text(2.25) == "2.25" and gui.tick_text(1e-4) == "1.0e-4"
+    segs = gui.stroke_text("8.5", 0, 0, 10)
+    assert len(segs) == 7 + 1 + 5 and all(0 <= c <= 20 for s in segs for p in s for c in p)
+
+
+def _cli(args, env=None, timeout=120):
+    return subprocess.run([sys.executable, "-m", "app.cli", *args], cwd=ROOT, capture_output=True, text=True,
+                          timeout=timeout, env={**os.environ, **(env or {})})
+
+
+def test_no_vulkan_says_how_to_fix_it_in_one_line_and_exits_2():
+    r = _cli(COARSE, env={"VK_ICD_FILENAMES": "/nonexistent/icd.json", "VK_DRIVER_FILES": "/nonexistent/icd.json"})
+    assert r.returncode == 2, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "Vulkan" in lines[0] and "mesa-vulkan-drivers" in lines[0] and "--headless" in lines[0]
+
+
+@pytest.mark.skipif(not LAVAPIPE, reason="no Mesa lavapipe Vulkan driver (apt-get install mesa-vulkan-drivers)")
+def test_no_display_says_so_in_one_line_and_exits_2():
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    r = subprocess.run([sys.executable, "-m", "app.cli", *COARSE], cwd=ROOT, capture_output=True, text=True,
+                       timeout=120, env=env)
+    assert r.returncode == 2, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "display" in lines[0] and "--headless" in lines[0]
+
+
+def _image_checks(path: Path):
+    import imageio.v3 as iio
+    img = iio.imread(path)[:, :, :3].astype(int)
+    assert img.shape[:2] == (720, 1280)
+    colours = {tuple(c) for c in img.reshape(-1, 3)[:: 7]}
+    assert len(colours) > 50  # not blank
+    fluid = (img[:, :, 2] > 150) & (img[:, :, 0] < 80)  # the jet colour map's blues
+    grey = (np.abs(img[:, :, 0] - 128) < 4) & (np.abs(img[:, :, 1] - 128) < 4) & (np.abs(img[:, :, 2] - 128) < 4)
+    assert fluid[:, :800].sum() > 20_000 and grey[:, :800].sum() > 5_000  # water and the tank walls
+    panel = img[:, 900:]
+    assert (panel.sum(axis=2) < 150).mean() > 0.3  # the control panel is drawn
+    return img
+
+
+@pytest.mark.skipif(not LAVAPIPE, reason="no Mesa lavapipe Vulkan driver (apt-get install mesa-vulkan-drivers)")
+def test_offscreen_window_with_a_script(tmp_path):
+    script = tmp_path / "s.txt"
+    script.write_text("3 cs 0.2\n4 method xsph\n5 field pressure\n12 save\n14 quit\n")
+    log = tmp_path / "log.jsonl"
+    r = _cli([*COARSE, "--gui-offscreen", "--gui-script", str(script), "--gui-log", str(log),
+              "--gui-out", str(tmp_path), "--steps-per-frame", "4"])
+    assert r.returncode == 0, r.stderr
+    ev = [json.loads(ln) for ln in log.read_text().splitlines()]
+    quit_ = ev[-1]
+    assert quit_["event"] == "quit" and quit_["method"] == "xsph" and quit_["cs"] == 0.2 and quit_["step"] == 15 * 4  # frames 0..14, 4 steps each
+    saved = [e for e in ev if e["event"] == "saved"]
+    assert len(saved) == 1 and Path(saved[0]["path"]).exists()
+    _image_checks(Path(saved[0]["path"]))
+    assert not (ROOT / "imgui.ini").exists() or (ROOT / "imgui.ini").stat().st_mtime < time.time() - 600
+
+
+# ---------------------------------------------------------------- a real window, real input
+DRIVER = r'''
+import json, os, subprocess, sys, time
+root, out, script = sys.argv[1], sys.argv[2], sys.argv[3]
+log = os.path.join(out, "log.jsonl")
+app = subprocess.Popen([sys.executable, "-m", "app.cli", "--preset", "dambreak", "--gui-log", log,
+                        "--gui-out", out, "--gui-script", script], cwd=root,
+                       stdout=open(os.path.join(out, "app.out"), "w"), stderr=subprocess.STDOUT)
+
+def events():
+    try:
+        return [json.loads(l) for l in open(log) if l.endswith("\n")]
+    except FileNotFoundError:
+        return []
+
+def wait_for(pred, what, timeout=40):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if app.poll() is not None:
+            sys.exit(f"the app exited ({app.returncode}) while waiting for {what}")
+        ev = events()
+        if pred(ev):
+            return ev
+        time.sleep(0.1)
+    app.kill()
+    sys.exit(f"timed out waiting for {what}")
+
+def xdo(*a):
+    subprocess.run(["xdotool", *a], check=True, timeout=20)
+
+title = f"sph-app: dambreak (pid {app.pid})"
+wid = subprocess.run(["xdotool", "search", "--sync", "--name", title], capture_output=True, text=True,
+                     timeout=40).stdout.split()[0]
+xdo("windowfocus", "--sync", wid)
+wait_for(lambda ev: any(e["event"] == "cs" and e["value"] == 0.2 for e in ev), "the scripted C_S")
+wait_for(lambda ev: ev[-1]["step"] >= 40, "40 steps")
+xdo("key", "3")                        # method present (digits reach us over our own X11 connection)
+wait_for(lambda ev: any(e["event"] == "method" and e["value"] == "present" for e in ev), "method 3")
+# drag the C_S slider (8th row of the panel) to beyond its right end: C_S = 0.3
+x0, y = 1280 - 400 + 8, 162
+xdo("mousemove", "--window", wid, str(x0 + 60), str(y))
+time.sleep(0.3)
+xdo("mousedown", "1")
+for k in range(1, 9):
+    time.sleep(0.08)
+    xdo("mousemove", "--window", wid, str(x0 + 60 + 40 * k), str(y))
+time.sleep(0.3)
+xdo("mouseup", "1")
+wait_for(lambda ev: any(e["event"] == "cs" and abs(e["value"] - 0.3) < 1e-6 for e in ev), "the C_S drag")
+xdo("mousemove", "--window", wid, "400", "400")
+xdo("key", "space")                   # pause
+wait_for(lambda ev: any(e["event"] == "pause" for e in ev), "pause")
+xdo("key", "s")                       # save a frame
+wait_for(lambda ev: any(e["event"] == "saved" for e in ev), "the saved frame")
+xdo("key", "q")
+try:
+    rc = app.wait(timeout=20)
+except subprocess.TimeoutExpired:
+    app.kill()
+    sys.exit("q did not close the window")
+sys.exit(rc)
+'''
+
+
+@pytest.mark.skipif(not (shutil.which("xvfb-run") and shutil.which("xdotool") and LAVAPIPE),
+                    reason="needs xvfb-run, xdotool and Mesa lavapipe (apt-get install xvfb xdotool "
+                           "mesa-vulkan-drivers)")
+def test_real_window_under_xvfb_with_xdotool(tmp_path):
+    driver = tmp_path / "driver.py"
+    driver.write_text(DRIVER)
+    script = tmp_path / "script.txt"
+    script.write_text("10 cs 0.2   # a scripted slider change; the rest is real input\n")
+    t0 = time.time()
+    r = subprocess.run(["xvfb-run", "-a", "-s", "-screen 0 1280x800x24", sys.executable, str(driver), str(ROOT),
+                        str(tmp_path), str(script)], capture_output=True, text=True, timeout=120,
+                       env={**os.environ, "PYTHONPATH": str(ROOT)})
+    app_out = (tmp_path / "app.out").read_text() if (tmp_path / "app.out").exists() else ""
+    assert r.returncode == 0, f"{r.stdout}\n{r.stderr}\n{app_out}"
+    ev = [json.loads(ln) for ln in (tmp_path / "log.jsonl").read_text().splitlines()]
+    keys = [e["key"] for e in ev if e["event"] == "key"]
+    assert keys == ["3", " ", "s", "q"]
+    quit_ = ev[-1]
+    assert quit_["event"] == "quit" and quit_["method"] == "present" and quit_["cs"] == pytest.approx(0.3)
+    assert quit_["t"] > 0.001 and quit_["step"] >= 40  # time advanced
+    saved = Path(next(e["path"] for e in ev if e["event"] == "saved"))
+    _image_checks(saved)
+    status = [e for e in ev if e["event"] == "status" and e["state"] == "running"]
+    assert status and max(e["fps"] for e in status) >= gs.MIN_FPS
+    if os.environ.get("SPH_APP_SCREENSHOT"):  # refresh the README's screenshot
+        shutil.copy(saved, ROOT / "screenshots" / "gui_dambreak.png")
+    assert time.time() - t0 < 90
