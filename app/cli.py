@@ -117,7 +117,8 @@ def main(argv=None) -> int:
         return EXIT_CONFIG
 
 
-SUBCOMMANDS = {"validate": ("app.validate", "main_validate"), "compare": ("app.compare", "main_compare")}
+SUBCOMMANDS = {"validate": ("app.validate", "main_validate"), "compare": ("app.compare", "main_compare"),
+               "bench": ("app.bench", "main_bench")}
 
 
 def _main(argv) -> int:

@@ -111,7 +111,8 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--preset", help="a preset name (default dambreak; sph-app --list-presets)")
     src.add_argument("--config", help="a YAML file with the preset schema")
     src.add_argument("--methods", default=",".join(DEFAULT_METHODS),
-                     help="comma-separated methods, each at most once (default sph,xsph,present)")
+                     help="comma-separated methods, each at most once (default sph,xsph,present); METHOD:TAG "
+                          "runs a method again, e.g. present,present:b --cs present:b=0.2 (4 or more: a grid)")
     src.add_argument("--cs", metavar="V|M=V,...", help="Smagorinsky C_S (used by present), e.g. 0.2 or present=0.2")
     src.add_argument("--visc-mult", metavar="V|M=V,...",
                      help="viscosity multiplier for all methods, or per method: sph=100,present=1 "
@@ -295,8 +296,6 @@ def make_plan(args, ffmpeg_probe=None) -> Plan:
     fi, t_end = args.frame_interval, cfg["time"]["t_end"]
     if not (math.isfinite(fi) and fi > 0):
         raise ConfigError("--frame-interval", fi, "an interval > 0 in s")
-    if fi > t_end + TIME_EPS:
-        raise ConfigError("--frame-interval", fi, f"at most --t-end = {t_end:g} s")
     n = int(math.floor(t_end / fi + 1e-9))
     frame_times = [k * fi for k in range(n + 1)]
     if t_end - frame_times[-1] > TIME_EPS * max(1.0, t_end):
@@ -805,7 +804,9 @@ class Comparison:
     def run(self) -> int:
         p = self.plan
         t_wall0 = time.perf_counter()
-        self.setup()
+        self.setup()  # Taichi, the scene, the Simulation(s): a refused arch or scene leaves nothing behind
+        for d in {p.video.parent, p.json_path.parent} | ({p.gif.parent} if p.gif else set()):
+            d.mkdir(parents=True, exist_ok=True)
         c = self.composer
         size = (c.W + c.W % 2, c.H + c.H % 2)
         self.writers = []
@@ -988,12 +989,6 @@ def main_compare(argv=None) -> int:
     if plan.ffmpeg_missing:
         print(f"sph-app compare: no MP4: {plan.ffmpeg_missing}; writing an animated GIF instead: {plan.video}",
               file=sys.stderr)
-    for d in {plan.video.parent, plan.json_path.parent} | ({plan.gif.parent} if plan.gif else set()):
-        try:
-            d.mkdir(parents=True, exist_ok=True)
-        except OSError as e:
-            print(f"sph-app compare: error: cannot create {d}: {e.strerror or e}", file=sys.stderr)
-            return EXIT_CONFIG
     try:
         return Comparison(plan).run()
     except KeyboardInterrupt:

@@ -36,7 +36,7 @@ from . import gui_state as gs
 from .headless import view_box
 from .render import COLORMAP_POINTS
 
-EXIT_OK, EXIT_NO_WINDOW = 0, 2
+EXIT_OK, EXIT_NO_WINDOW, EXIT_INTERRUPTED = 0, 2, 130
 FIX_HINT = ("on Debian or Ubuntu install Mesa's Vulkan driver (sudo apt-get install mesa-vulkan-drivers), "
             "or run without a window: sph-app --headless --frames DIR")
 FIELD_ID = {f: k for k, f in enumerate(gs.FIELDS)}
@@ -172,48 +172,75 @@ def _jet(t):
 # ---------------------------------------------------------------- display buffers
 @ti.data_oriented
 class ParticleView:
-    """Positions for the canvas (2D, fractions) or scene (3D, metres) and colours, by particle id."""
+    """Display buffers: fluid positions (2D: canvas fractions, 3D: metres) and colours, refreshed every
+    frame; the fixed wall particles' positions and greys, filled once."""
 
     def __init__(self, sim, lay: dict | None):
         self.sim, self.dim, self.n = sim, sim.dim, sim.n
-        self.pos = ti.Vector.field(self.dim, ti.f32, shape=self.n)
-        self.col = ti.Vector.field(3, ti.f32, shape=self.n)
+        kind = np.asarray(sim.scene.kind)
+        fluid = kind == FLUID
+        self.nf, self.nw = int(fluid.sum()), int((~fluid).sum())
+        slot = np.empty(self.n, np.int32)  # particle id -> index in its group's buffers
+        slot[fluid] = np.arange(self.nf, dtype=np.int32)
+        slot[~fluid] = np.arange(self.nw, dtype=np.int32)
+        self.slot = ti.field(ti.i32, shape=self.n)
+        self.slot.from_numpy(slot)
+        self.pos = ti.Vector.field(self.dim, ti.f32, shape=max(self.nf, 1))
+        self.col = ti.Vector.field(3, ti.f32, shape=max(self.nf, 1))
+        self.wall_pos = ti.Vector.field(self.dim, ti.f32, shape=max(self.nw, 1))
+        self.wall_col = ti.Vector.field(3, ti.f32, shape=max(self.nw, 1))
         self.stats = ti.field(ti.f32, shape=2)  # fluid min, max of the shown field
         if lay is not None:
-            self.map = (float(lay["offset"][0]), float(lay["offset"][1]), float(lay["view_lo"][0]),
-                        float(lay["view_lo"][1]), float(lay["scale"] / lay["W"]), float(lay["scale"] / lay["H"]),
-                        float(lay["offset"][0] / lay["W"]), float(lay["offset"][1] / lay["H"]))
+            self.map = (float(lay["view_lo"][0]), float(lay["view_lo"][1]), float(lay["scale"] / lay["W"]),
+                        float(lay["scale"] / lay["H"]), float(lay["offset"][0] / lay["W"]),
+                        float(lay["offset"][1] / lay["H"]))
         else:
-            self.map = (0.0,) * 8
+            self.map = (0.0,) * 6
+        s = sim
+        self._walls(s.x, s.kind, s.pid, *self.map)  # the walls do not move
 
     def update(self, field: str, lo: float, hi: float):
         s, p = self.sim, self.sim.params
         delta = s.h if p.delta == "h" else float(s.scene.dx)
         cs_delta2 = (p.cs * delta) ** 2 if (p.method == "present" and p.cs > 0) else 0.0
-        m = self.map
-        self._update(s.x, s.v, s.rho, s.p, s.kind, s.pid, s.grad_v, FIELD_ID[field], float(lo),
-                     float(max(hi - lo, 1e-30)), cs_delta2, m[2], m[3], m[4], m[5], m[6], m[7])
+        self._fluid(s.x, s.v, s.rho, s.p, s.kind, s.pid, s.grad_v, FIELD_ID[field], float(lo),
+                    float(max(hi - lo, 1e-30)), cs_delta2, *self.map)
 
     def fluid_range(self):
         a = self.stats.to_numpy()
         return float(a[0]), float(a[1])
 
+    @ti.func
+    def _place(self, xi, lx, ly, sx, sy, ox, oy):
+        out = xi
+        if ti.static(self.dim == 2):
+            out = ti.Vector([ox + (xi[0] - lx) * sx, oy + (xi[1] - ly) * sy])
+        return out
+
     @ti.kernel
-    def _update(self, x: ti.template(), v: ti.template(), rho: ti.template(), p: ti.template(),
-                kind: ti.template(), pid: ti.template(), grad_v: ti.template(), fid: ti.i32, lo: ti.f32,
-                span: ti.f32, cs_delta2: ti.f32, lx: ti.f32, ly: ti.f32, sx: ti.f32, sy: ti.f32, ox: ti.f32,
-                oy: ti.f32):
+    def _walls(self, x: ti.template(), kind: ti.template(), pid: ti.template(), lx: ti.f32, ly: ti.f32,
+               sx: ti.f32, sy: ti.f32, ox: ti.f32, oy: ti.f32):
+        for i in range(self.n):
+            k = kind[i]
+            if k != FLUID:
+                j = self.slot[pid[i]]
+                self.wall_pos[j] = self._place(ti.cast(x[i], ti.f32), lx, ly, sx, sy, ox, oy)
+                if k == WALL_SLIP:
+                    self.wall_col[j] = ti.Vector(SLIP_RGB, dt=ti.f32)
+                else:
+                    self.wall_col[j] = ti.Vector(WALL_RGB, dt=ti.f32)
+
+    @ti.kernel
+    def _fluid(self, x: ti.template(), v: ti.template(), rho: ti.template(), p: ti.template(),
+               kind: ti.template(), pid: ti.template(), grad_v: ti.template(), fid: ti.i32, lo: ti.f32,
+               span: ti.f32, cs_delta2: ti.f32, lx: ti.f32, ly: ti.f32, sx: ti.f32, sy: ti.f32, ox: ti.f32,
+               oy: ti.f32):
         self.stats[0] = 3.0e38
         self.stats[1] = -3.0e38
         for i in range(self.n):
-            j = pid[i]
-            xi = ti.cast(x[i], ti.f32)
-            if ti.static(self.dim == 2):
-                self.pos[j] = ti.Vector([ox + (xi[0] - lx) * sx, oy + (xi[1] - ly) * sy])
-            else:
-                self.pos[j] = xi
-            k = kind[i]
-            if k == FLUID:
+            if kind[i] == FLUID:
+                j = self.slot[pid[i]]
+                self.pos[j] = self._place(ti.cast(x[i], ti.f32), lx, ly, sx, sy, ox, oy)
                 val = 0.0
                 if fid == 0:
                     val = ti.cast(v[i].norm(), ti.f32)
@@ -230,10 +257,6 @@ class ParticleView:
                 if val != val:
                     t = 0.0
                 self.col[j] = _jet(t)
-            elif k == WALL_SLIP:
-                self.col[j] = ti.Vector(SLIP_RGB, dt=ti.f32)
-            else:
-                self.col[j] = ti.Vector(WALL_RGB, dt=ti.f32)
 
 
 class ColourBar:
@@ -293,10 +316,12 @@ class ColourBar:
 class OrbitCamera:
     """Yaw / pitch / distance about a target; left-drag orbits, right-drag (up/down) zooms, arrows too."""
 
+    FOV = 40.0  # vertical field of view, degrees
+
     def __init__(self, target, distance):
         self.target = np.asarray(target, float)
         self.distance = float(distance)
-        self.yaw, self.pitch = 0.55, 0.35
+        self.yaw, self.pitch = 0.35, 0.25
         self.cam = ti.ui.Camera()
         self._drag = None
 
@@ -341,7 +366,7 @@ class OrbitCamera:
         self.cam.position(*p)
         self.cam.lookat(*self.target)
         self.cam.up(0.0, 1.0, 0.0)
-        self.cam.fov(40)
+        self.cam.fov(self.FOV)
         scene.set_camera(self.cam)
         return p
 
@@ -444,13 +469,18 @@ class GuiApp:
             # at least 0.75 dx: discs of a square lattice then leave no uncovered pixel between them
             self.radius = max(r["radius_factor"], 0.75) * self.scene.dx * self.lay["scale"] / self.H
         else:
-            self.radius = r["radius_factor"] * self.scene.dx
+            self.radius = 0.5 * self.scene.dx  # touching spheres: lavapipe's cost grows with their area
             self.scene3d = self.window.get_scene()
             lo, hi = np.asarray(self.lo, float), np.asarray(self.hi, float)
             xf = self.scene.x[self.scene.kind == FLUID]
             zc = 0.5 * (xf[:, 2].min() + xf[:, 2].max())
-            self.camera = OrbitCamera((0.5 * (lo[0] + hi[0]), 0.4 * (lo[1] + hi[1]), zc),
-                                      1.7 * max(hi[0] - lo[0], hi[1] - lo[1]))
+            span = float(max(hi[0] - lo[0], hi[1] - lo[1]))
+            dist = 0.7 * span / math.tan(math.radians(OrbitCamera.FOV / 2))
+            # aim right of the tank so that it appears in the middle of the part the panel leaves free
+            shift = (0.5 - 0.5 * self.lay["plot_w"] / self.W) * 2 * dist * math.tan(
+                math.radians(OrbitCamera.FOV / 2)) * self.W / self.H
+            self.camera = OrbitCamera((0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), zc), dist)
+            self.camera.target += shift * np.array([math.cos(self.camera.yaw), 0.0, -math.sin(self.camera.yaw)])
             edges = tank_edges(self.scene, top=float(hi[1]))
             self.edges = ti.Vector.field(3, ti.f32, shape=len(edges))
             self.edges.from_numpy(edges)
@@ -488,15 +518,21 @@ class GuiApp:
         self.bar.set_range(lo, hi)
         canvas = self.canvas
         canvas.set_background_color(BACKGROUND)
+        v = self.view
         if self.sim.dim == 2:
-            canvas.circles(self.view.pos, radius=self.radius, per_vertex_color=self.view.col)
+            if v.nw:
+                canvas.circles(v.wall_pos, radius=self.radius, per_vertex_color=v.wall_col)
+            if v.nf:
+                canvas.circles(v.pos, radius=self.radius, per_vertex_color=v.col)
         else:
             sc = self.scene3d
             pos = self.camera.apply(sc)
             sc.ambient_light((0.75, 0.75, 0.75))
             sc.point_light(pos=tuple(pos), color=(0.45, 0.45, 0.45))
-            count = self.sim.n if self.show_walls else self.sim.n_fluid
-            sc.particles(self.view.pos, radius=self.radius, per_vertex_color=self.view.col, index_count=count)
+            if v.nf:
+                sc.particles(v.pos, radius=self.radius, per_vertex_color=v.col)
+            if self.show_walls and v.nw:
+                sc.particles(v.wall_pos, radius=self.radius, per_vertex_color=v.wall_col)
             sc.lines(self.edges, width=2.0, color=(0.2, 0.2, 0.2))
             canvas.scene(sc)
         self.bar.draw(canvas)
@@ -529,6 +565,11 @@ class GuiApp:
             g.text(f"recording {self.recorder.path.name}: {self.recorder.n} frames", color=BAD_RGB)
         g.end()
 
+        bx = lay["bar"][0]
+        g.begin("colour", (bx - 14) / self.W, 0.004, 118 / self.W, 54 / self.H)
+        g.text(gs.FIELD_LABELS[st["field"]])
+        g.end()
+
         g.begin("sph-app controls", lay["panel_x"], 0.0, lay["panel_w"], 1.0)
         g.text("Model (acts at the next step)", color=HEAD_RGB)
         for k, m in enumerate(METHODS):
@@ -544,7 +585,7 @@ class GuiApp:
         if abs(cs - st["cs"]) > 1e-6:
             actions.append(("cs", cs))
         u0 = gs.mult_to_log_visc(st["visc_mult"])
-        u = g.slider_float("log10 visc mult", u0, math.log10(gs.VISC_RANGE[0]), math.log10(gs.VISC_RANGE[1]))
+        u = g.slider_float("log10(visc mult)", u0, math.log10(gs.VISC_RANGE[0]), math.log10(gs.VISC_RANGE[1]))
         if abs(u - u0) > 1e-6:
             actions.append(("visc", gs.log_visc_to_mult(u)))
         g.text(f"  viscosity x{st['visc_mult']:.3g}" + (" (the method's default)" if st["visc_default"]
@@ -623,6 +664,14 @@ class GuiApp:
     # ---- main loop
     def run(self) -> int:
         self.open()
+        try:
+            return self._loop()
+        except KeyboardInterrupt:  # Ctrl-C in the terminal: close the window as q would
+            self.ctrl.log("interrupted")
+            self.close(0.0)
+            return EXIT_INTERRUPTED
+
+    def _loop(self) -> int:
         ctrl = self.ctrl
         t_start = time.perf_counter()
         t_prev = t_start
@@ -684,7 +733,7 @@ class GuiApp:
         ft = np.asarray(self.frame_times[5:] or self.frame_times or [0.0])
         mean_fps = 1.0 / ft.mean() if ft.mean() > 0 else 0.0
         st = ctrl.status()
-        ctrl.log("quit", frames=ctrl.frames, wall=wall, mean_fps=mean_fps,
+        ctrl.log("quit", frames=ctrl.frames, wall_s=wall, mean_fps=mean_fps,
                  slowest_frame_s=float(ft.max()), **ctrl.model())
         print(f"sph-app: window closed at t = {self.sim.t:.4g} s (step {self.sim.step_count}, {st['method']}); "
               f"{ctrl.frames} frames, {mean_fps:.1f} fps on average", file=sys.stderr)

@@ -310,7 +310,7 @@ def test_offscreen_window_with_a_script(tmp_path):
 
 # ---------------------------------------------------------------- a real window, real input
 DRIVER = r'''
-import json, os, subprocess, sys, time
+import json, os, re, subprocess, sys, time
 root, out, script = sys.argv[1], sys.argv[2], sys.argv[3]
 log = os.path.join(out, "log.jsonl")
 app = subprocess.Popen([sys.executable, "-m", "app.cli", "--preset", "dambreak", "--gui-log", log,
@@ -339,7 +339,7 @@ def xdo(*a):
     subprocess.run(["xdotool", *a], check=True, timeout=20)
 
 title = f"sph-app: dambreak (pid {app.pid})"
-wid = subprocess.run(["xdotool", "search", "--sync", "--name", title], capture_output=True, text=True,
+wid = subprocess.run(["xdotool", "search", "--sync", "--name", "^" + re.escape(title) + "$"], capture_output=True, text=True,
                      timeout=40).stdout.split()[0]
 xdo("windowfocus", "--sync", wid)
 wait_for(lambda ev: any(e["event"] == "cs" and e["value"] == 0.2 for e in ev), "the scripted C_S")

@@ -1,0 +1,465 @@
+"""Speed against accuracy, and stability where methods fail: `sph-app bench speed|accuracy|stability`.
+
+    sph-app bench speed     [--quick] [--out DIR] [--methods ...] [--threads N]
+    sph-app bench accuracy  [--quick] [--out DIR] [--dx 0.0073 --dx 0.005 ...] [--t-end 0.3]
+    sph-app bench stability [--quick] [--out DIR] [--dx ...] [--visc 1,3,10,30,100] [--t-end 1.0]
+
+Every cell of a sweep is stored as DIR/cells/<name>.json when it finishes; a sweep that
+is stopped and started again skips the cells it already has (--fresh recomputes). The
+results are DIR/<bench>.csv and DIR/<bench>.png.
+
+speed: particle-steps per second (fluid particles x steps / wall seconds, the first
+step and its JIT compile excluded) and wall seconds per simulated second against the
+fluid particle count, per method. 2D: the dam break developed with sph to t = 0.4 s
+(past the far-wall impact) at dx = 2.92 mm (5k fluid particles), split 2 x 2 per level
+for 20k, 80k and 320k (developed-flow geometry without simulating each size to 0.4 s).
+3D: the column periodic across, 12 particles across, from t = 0 after warm-up steps.
+Also the Taichi compile time cold (empty offline cache, a fresh process) and warm,
+and the cost per phase (prepass, forces, update, sort, rendering) at one size.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from solver.errors import ConfigError
+
+METHODS = ("sph", "xsph", "present")
+SPEED_COLUMNS = ["dim", "method", "n_fluid", "n_total", "steps", "wall_s", "particle_steps_per_s",
+                 "wall_s_per_sim_s", "developed", "threads"]
+ACCURACY_COLUMNS = ["method", "dx", "n_fluid", "status", "t_end", "wall_s", "steps", "rms_Z", "shift_T",
+                    "rms_Z_shifted", "rms_H"]
+STABILITY_COLUMNS = ["method", "visc_mult", "dx", "n_fluid", "status", "t_reached", "reason",
+                     "max_density_error", "wall_s", "steps"]
+DEV_DX, DEV_T = 0.00292, 0.4
+
+
+# ---------------------------------------------------------------- cells and files
+
+class Cells:
+    """A folder of finished sweep cells, one JSON file each (resumable sweeps)."""
+
+    def __init__(self, out: Path, fresh: bool):
+        self.dir = out / "cells"
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.fresh = fresh
+
+    def get(self, name: str):
+        p = self.dir / f"{name}.json"
+        if self.fresh or not p.exists():
+            return None
+        return json.loads(p.read_text())
+
+    def put(self, name: str, rec: dict) -> dict:
+        p = self.dir / f"{name}.json"
+        tmp = p.with_name(p.name + ".tmp")
+        tmp.write_text(json.dumps(rec, indent=1, default=float))
+        os.replace(tmp, p)
+        return rec
+
+
+def write_csv(path: Path, rows, columns) -> None:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n", extrasaction="ignore")
+    w.writeheader()
+    for r in rows:
+        w.writerow({c: ("" if r.get(c) is None else r.get(c)) for c in columns})
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(buf.getvalue())
+    os.replace(tmp, path)
+
+
+def _pyplot():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _save(fig, path: Path):
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    os.replace(tmp, path)
+    _pyplot().close(fig)
+
+
+def _machine(threads) -> dict:
+    import taichi as ti
+    return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+            "cpu_count": os.cpu_count(), "threads": threads, "taichi": ".".join(map(str, ti.__version__)),
+            "date": time.strftime("%Y-%m-%d %H:%M")}
+
+
+def _say(quiet, msg):
+    if not quiet:
+        print(msg, file=sys.stderr, flush=True)
+
+
+# ---------------------------------------------------------------- speed
+
+def _developed_2d(levels, cache: Path):
+    """The developed dam break at DEV_DX and its 2 x 2 splits (level k: 4^k times the particles)."""
+    from solver import Params, Simulation, scene
+    from solver.scene import FLUID, Scene
+    f = cache / f"developed_dx{DEV_DX}_t{DEV_T}.npz"
+    if f.exists():
+        z = np.load(f)
+        x, v, rho = z["x"], z["v"], z["rho"]
+    else:
+        sim = Simulation(scene.dam_break(DEV_DX), Params(method="sph"))
+        sim.advance_to(DEV_T)
+        s = sim.snapshot()
+        fl = s.kind == FLUID
+        x, v, rho = s.x[fl], s.v[fl], s.rho[fl]
+        np.savez(f, x=x, v=v, rho=rho)
+    out = []
+    for lev in levels:
+        k = 2**lev
+        dx = DEV_DX / k
+        offs = ((np.arange(k) + 0.5) / k - 0.5) * DEV_DX
+        o = np.stack(np.meshgrid(offs, offs, indexing="ij"), -1).reshape(-1, 2)
+        xf = (x[:, None, :] + o[None]).reshape(-1, 2)
+        walls = scene.dam_break(dx)
+        wk = walls.kind != FLUID
+        out.append(Scene(name=f"dambreak2d_developed_x{k * k}", dim=2, dx=dx, h=1.3 * dx,
+                         x=np.concatenate([xf, walls.x[wk]]),
+                         v=np.concatenate([np.repeat(v, k * k, 0), walls.v[wk]]),
+                         rho=np.concatenate([np.repeat(rho, k * k), walls.rho[wk]]),
+                         kind=np.concatenate([np.zeros(len(xf), np.int8), walls.kind[wk]]),
+                         box_lo=walls.box_lo, box_hi=walls.box_hi, periodic=walls.periodic,
+                         body_force=walls.body_force, c0=walls.c0, info=walls.info))
+    return out
+
+
+def _scene_3d(n_target: int):
+    from solver import scene
+    across = 12
+    dx = 0.146 / np.sqrt(n_target / (2 * across))
+    return scene.dam_break(float(dx), dim=3, width_particles=across, across="periodic")
+
+
+def _measure(sc, method, steps, warmup, developed, threads, profile=False) -> dict:
+    from solver import Params, Simulation
+    sim = Simulation(sc, Params(method=method))
+    sim.profile = profile
+    t0 = time.perf_counter()
+    sim.step()
+    first = time.perf_counter() - t0
+    for _ in range(warmup):
+        sim.step()
+    for k in sim.phase_time:
+        sim.phase_time[k] = 0.0
+    ts = sim.t
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        sim.step()
+    wall = time.perf_counter() - t0
+    return {"dim": sc.dim, "method": method, "n_fluid": sc.n_fluid, "n_total": sc.n, "steps": steps,
+            "wall_s": wall, "particle_steps_per_s": sc.n_fluid * steps / wall,
+            "wall_s_per_sim_s": wall / (sim.t - ts), "first_step_s": first, "developed": developed,
+            "threads": threads, "phase_ms": {k: 1e3 * v / steps for k, v in sim.phase_time.items()}}
+
+
+COMPILE_SNIPPET = """
+import time, sys
+sys.path.insert(0, {root!r})
+t0 = time.perf_counter()
+from solver import backend, scene, Simulation, Params
+backend.init('cpu')
+t1 = time.perf_counter()
+sim = Simulation(scene.dam_break(0.0073), Params(method='present'))
+t2 = time.perf_counter()
+sim.step()
+t3 = time.perf_counter()
+sim.step()
+t4 = time.perf_counter()
+print(t1 - t0, t3 - t2 - (t4 - t3), t4 - t3)
+"""
+
+
+def compile_times() -> dict:
+    """First step minus a second step, in a fresh process: with an empty offline cache and with it warm."""
+    root = str(Path(__file__).resolve().parents[1])
+    res = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, TI_OFFLINE_CACHE_FILE_PATH=cache)
+        for label in ("cold", "warm"):
+            out = subprocess.run([sys.executable, "-c", COMPILE_SNIPPET.format(root=root)], env=env,
+                                 capture_output=True, text=True, timeout=600)
+            nums = [float(v) for v in out.stdout.split()[-3:]]
+            res[label] = {"import_and_init_s": nums[0], "compile_s": nums[1]}
+    return res
+
+
+def bench_speed(out: Path, quick: bool, methods, threads, fresh: bool, quiet: bool) -> dict:
+    from solver import backend
+    backend.use("cpu", "f32", threads)
+    cells = Cells(out, fresh)
+    cache = out / "cells"
+    rows = []
+    levels = [0] if quick else [0, 1, 2, 3]
+    steps2d = {0: 200, 1: 100, 2: 40, 3: 12}
+    if quick:  # the column at rest at the paper's dx: no 0.4 s development
+        from solver import scene
+        scenes2d = [scene.dam_break(0.0073)]
+    else:
+        scenes2d = _developed_2d(levels, cache)
+    sizes3d = [] if quick else [10_000, 40_000, 150_000]
+    for sc, lev in zip(scenes2d, levels):
+        for m in methods:
+            name = f"speed_2d_{sc.n_fluid}_{m}_t{threads}"
+            rec = cells.get(name) or cells.put(name, _measure(sc, m, 20 if quick else steps2d[lev], 0,
+                                                               not quick, threads))
+            rows.append(rec)
+            _say(quiet, f"speed 2D {m:8s} N = {rec['n_fluid']:7d}: {rec['particle_steps_per_s'] / 1e6:.2f} M/s")
+    for n3 in sizes3d:
+        sc = _scene_3d(n3)
+        for m in methods:
+            name = f"speed_3d_{sc.n_fluid}_{m}_t{threads}"
+            steps = max(5, int(4e6 / sc.n_fluid))
+            rec = cells.get(name) or cells.put(name, _measure(sc, m, steps, 20, False, threads))
+            rows.append(rec)
+            _say(quiet, f"speed 3D {m:8s} N = {rec['n_fluid']:7d}: {rec['particle_steps_per_s'] / 1e6:.2f} M/s")
+    # cost per phase at one size, rendering included
+    sc = scenes2d[min(1, len(scenes2d) - 1)]
+    name = f"phases_2d_{sc.n_fluid}_t{threads}"
+    phases = cells.get(name)
+    if phases is None:
+        rec = _measure(sc, "present", 10 if quick else 60, 0, True, threads, profile=True)
+        phases = dict(rec["phase_ms"])
+        phases["render"] = 1e3 * _render_time(sc)
+        phases["n_fluid"] = sc.n_fluid
+        cells.put(name, phases)
+    comp = cells.get("compile") if not quick else None
+    if comp is None and not quick:
+        comp = cells.put("compile", compile_times())
+    write_csv(out / "speed.csv", rows, SPEED_COLUMNS)
+    summary = {"machine": _machine(threads), "rows": rows, "phases_ms_per_step": phases, "compile": comp}
+    (out / "speed.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+    _plot_speed(out / "speed.png", rows, phases)
+    return summary
+
+
+def _render_time(sc, reps: int = 5) -> float:
+    from .headless import view_box
+    from .render import FrameRenderer
+    lo, hi = view_box(sc)
+    r = FrameRenderer(1280, 720, lo, hi, sc.dim, 0.7 * sc.dx, 3.0)
+    speed = np.linalg.norm(sc.v, axis=1)
+    r.render(sc.x, speed, sc.kind, "warm-up")
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        r.render(sc.x, speed, sc.kind, "t")
+    return (time.perf_counter() - t0) / reps
+
+
+def _plot_speed(path, rows, phases):
+    plt = _pyplot()
+    fig, (ax1, ax2, ax3) = plt.subplots(1, 3, figsize=(15, 4.6))
+    colours = {"sph": "tab:red", "xsph": "tab:blue", "present": "tab:green"}
+    for dim, style in ((2, "o-"), (3, "s--")):
+        for m in METHODS:
+            rr = sorted((r for r in rows if r["dim"] == dim and r["method"] == m), key=lambda r: r["n_fluid"])
+            if not rr:
+                continue
+            n = [r["n_fluid"] for r in rr]
+            ax1.loglog(n, [r["particle_steps_per_s"] for r in rr], style, color=colours[m], label=f"{m} {dim}D")
+            ax2.loglog(n, [r["wall_s_per_sim_s"] for r in rr], style, color=colours[m], label=f"{m} {dim}D")
+    ax1.set_xlabel("fluid particles")
+    ax1.set_ylabel("particle-steps per second")
+    ax1.set_title("throughput (compile excluded)")
+    ax2.set_xlabel("fluid particles")
+    ax2.set_ylabel("wall seconds per simulated second")
+    ax2.set_title("what a user waits for")
+    for ax in (ax1, ax2):
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8)
+    names = [k for k in ("prepass", "forces", "update", "sort", "render") if k in phases]
+    ax3.bar(names, [phases[k] for k in names], color="0.5")
+    ax3.set_ylabel("ms per step (render: per frame)")
+    ax3.set_title(f"cost per phase, present, 2D, {phases.get('n_fluid', '?')} fluid particles")
+    fig.tight_layout()
+    _save(fig, path)
+
+
+# ---------------------------------------------------------------- accuracy
+
+def bench_accuracy(out: Path, quick: bool, methods, dxs, t_end, fresh: bool, quiet: bool) -> list:
+    from . import validate
+    cells = Cells(out, fresh)
+    rows = []
+    for dx in dxs:
+        for m in methods:
+            name = f"accuracy_{m}_dx{dx:g}_t{t_end:g}"
+            rec = cells.get(name)
+            if rec is None:
+                cfg = validate._run_config("dambreak", m, dx, [])
+                r = validate.run_one(cfg, t_end, 0.005)
+                rec = cells.put(name, {k: r[k] for k in ("method", "dx", "n_fluid", "status", "wall_s", "steps",
+                                                        "rms_Z", "shift_T", "rms_Z_shifted", "rms_H")}
+                                | {"t_end": t_end})
+            rows.append(rec)
+            _say(quiet, f"accuracy {m:8s} dx = {dx:g}: rms_Z {rec['rms_Z']:.3f} in {rec['wall_s']:.1f} s")
+    write_csv(out / "accuracy.csv", rows, ACCURACY_COLUMNS)
+    _plot_accuracy(out / "accuracy.png", rows, t_end)
+    return rows
+
+
+def _plot_accuracy(path, rows, t_end):
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.8))
+    colours = {"sph": "tab:red", "xsph": "tab:blue", "present": "tab:green"}
+    for m in METHODS:
+        rr = sorted((r for r in rows if r["method"] == m), key=lambda r: r["wall_s"])
+        if not rr:
+            continue
+        ax.semilogx([r["wall_s"] for r in rr], [r["rms_Z"] for r in rr], "o-", color=colours[m], label=f"{m} raw")
+        ax.semilogx([r["wall_s"] for r in rr], [r["rms_Z_shifted"] for r in rr], "o:", color=colours[m],
+                    alpha=0.6, label=f"{m} after time shift")
+        for r in rr:
+            ax.annotate(f"{1000 * r['dx']:g} mm", (r["wall_s"], r["rms_Z"]), fontsize=7, xytext=(3, 3),
+                        textcoords="offset points")
+    ax.set_xlabel(f"wall seconds for t = 0 .. {t_end:g} s")
+    ax.set_ylabel("RMS error of Z = x_front / a (Martin & Moyce, Z < 4)")
+    ax.set_title("Dam break: accuracy against cost")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+# ---------------------------------------------------------------- stability
+
+def _stability_cell(method, visc, dx, t_end, extra=()) -> dict:
+    from solver import DivergenceError, Simulation
+
+    from . import config
+    from .metrics import max_density_error
+    cfg = config.resolve("dambreak", overrides=[(["physics", "method"], method), (["physics", "visc_mult"], visc),
+                                                (["scene", "dx"], dx), *extra])
+    sc = config.build_scene(cfg)
+    sim = Simulation(sc, config.build_params(cfg))
+    t0 = time.perf_counter()
+    status, reason = "survived", ""
+    try:
+        sim.advance_to(t_end)
+    except DivergenceError as e:
+        status, reason = "diverged", f"{e.quantity}: {e.value}"
+    snap = sim.snapshot()
+    return {"method": method, "visc_mult": visc, "dx": dx, "n_fluid": sc.n_fluid, "status": status,
+            "t_reached": sim.t, "reason": reason, "max_density_error": max_density_error(snap, sc.rho0),
+            "wall_s": time.perf_counter() - t0, "steps": sim.step_count}
+
+
+def bench_stability(out: Path, quick: bool, methods, viscs, dxs, t_end, fresh: bool, quiet: bool) -> list:
+    cells = Cells(out, fresh)
+    rows = []
+    grid = [(m, v, dx, ()) for dx in dxs for m in methods for v in viscs]
+    if quick:  # a control cell that must diverge: a fixed step far above the acoustic limit
+        grid.append(("sph", 100.0, dxs[0], ((["physics", "dt_fixed"], 4e-3),)))  # about 20 x the CFL step
+    for m, v, dx, extra in grid:
+        name = f"stability_{m}_v{v:g}_dx{dx:g}_t{t_end:g}" + ("_dtfixed4ms" if extra else "")
+        rec = cells.get(name) or cells.put(name, _stability_cell(m, v, dx, t_end, extra) | {"control": bool(extra)})
+        rows.append(rec)
+        _say(quiet, f"stability {m:8s} visc x{v:<5g} dx = {dx:g}: {rec['status']} at t = {rec['t_reached']:.3f} s"
+                    + (f" ({rec['reason']})" if rec["reason"] else ""))
+    write_csv(out / "stability.csv", rows, STABILITY_COLUMNS + ["control"])
+    _plot_stability(out / "stability.png", [r for r in rows if not r.get("control")], methods, viscs, dxs, t_end)
+    return rows
+
+
+def _plot_stability(path, rows, methods, viscs, dxs, t_end):
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, len(dxs), figsize=(4.6 * len(dxs) + 1, 3.6), squeeze=False)
+    for ax, dx in zip(axes[0], dxs):
+        grid = np.full((len(methods), len(viscs)), np.nan)
+        for r in rows:
+            if r["dx"] == dx:
+                grid[methods.index(r["method"]), viscs.index(r["visc_mult"])] = r["t_reached"]
+        im = ax.imshow(grid / t_end, cmap="RdYlGn", vmin=0, vmax=1, aspect="auto")
+        for i, m in enumerate(methods):
+            for j, v in enumerate(viscs):
+                r = next((r for r in rows if r["dx"] == dx and r["method"] == m and r["visc_mult"] == v), None)
+                if r is not None:
+                    txt = "ok" if r["status"] == "survived" else f"{r['t_reached']:.2f} s"
+                    ax.text(j, i, txt, ha="center", va="center", fontsize=8)
+        ax.set_xticks(range(len(viscs)), [f"x{v:g}" for v in viscs])
+        ax.set_yticks(range(len(methods)), methods)
+        ax.set_xlabel("viscosity multiplier")
+        ax.set_title(f"dx = {1000 * dx:g} mm: survived to {t_end:g} s?")
+    fig.colorbar(im, ax=axes[0].tolist(), label="t reached / t_end")
+    _save(fig, path)
+
+
+# ---------------------------------------------------------------- command line
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        sys.stderr.write(f"sph-app bench: error: {message}\n")
+        sys.exit(2)
+
+
+def _csv_list(key, text, cast, allowed):
+    try:
+        vals = [cast(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ConfigError(key, text, allowed) from None
+    if not vals:
+        raise ConfigError(key, text, allowed)
+    return vals
+
+
+def main_bench(argv=None) -> int:
+    p = _Parser(prog="sph-app bench", description=__doc__.split("\n\n")[0])
+    p.add_argument("which", choices=("speed", "accuracy", "stability"))
+    p.add_argument("--out", default=None, help="output folder (default docs/benchmarks, quick: bench_quick)")
+    p.add_argument("--quick", action="store_true", help="a tiny version of the sweep (under a minute)")
+    p.add_argument("--fresh", action="store_true", help="recompute cells already stored in OUT/cells")
+    p.add_argument("--methods", default="sph,xsph,present")
+    p.add_argument("--dx", action="append", type=float, help="particle spacing in m (repeatable)")
+    p.add_argument("--visc", default="1,3,10,30,100", help="viscosity multipliers (stability)")
+    p.add_argument("--t-end", type=float, default=None)
+    p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--quiet", action="store_true")
+    a = p.parse_args(argv)
+    try:
+        methods = _csv_list("--methods", a.methods, str, "a comma-separated list of sph, xsph, present")
+        bad = [m for m in methods if m not in METHODS]
+        if bad:
+            raise ConfigError("--methods", a.methods, "a comma-separated list of sph, xsph, present")
+        viscs = _csv_list("--visc", a.visc, float, "comma-separated multipliers > 0, e.g. 1,3,10,30,100")
+        if any(v <= 0 for v in viscs):
+            raise ConfigError("--visc", a.visc, "comma-separated multipliers > 0")
+        if a.dx is not None and any(d <= 0 for d in a.dx):
+            raise ConfigError("--dx", a.dx, "spacings > 0 in metres")
+        if a.threads is not None and a.threads < 1:
+            raise ConfigError("--threads", a.threads, "a thread count >= 1")
+        out = Path(a.out or ("bench_quick" if a.quick else "docs/benchmarks"))
+        out.mkdir(parents=True, exist_ok=True)
+        from solver import backend
+        backend.use("cpu", "f32", a.threads)
+        if a.which == "speed":
+            bench_speed(out, a.quick, methods, a.threads, a.fresh, a.quiet)
+        elif a.which == "accuracy":
+            dxs = a.dx or ([0.0146] if a.quick else [0.0073, 0.005, 0.00365, 0.0025])
+            bench_accuracy(out, a.quick, methods, dxs, a.t_end or (0.1 if a.quick else 0.3), a.fresh, a.quiet)
+        else:
+            dxs = a.dx or ([0.0146] if a.quick else [0.0073, 0.005])
+            viscs = viscs if not a.quick or a.visc != "1,3,10,30,100" else [1.0, 100.0]
+            bench_stability(out, a.quick, methods, viscs, dxs, a.t_end or (0.1 if a.quick else 1.0), a.fresh,
+                            a.quiet)
+    except ConfigError as e:
+        sys.stderr.write(f"sph-app bench: error: {e}\n")
+        return 2
+    return 0

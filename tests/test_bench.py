@@ -1,0 +1,43 @@
+"""sph-app bench --quick: charts written, CSV columns right, a diverging cell recorded, cells reused."""
+import csv
+
+from app import bench
+
+
+def _rows(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def test_quick_benches(tmp_path):
+    out = tmp_path / "b"
+    assert bench.main_bench(["stability", "--quick", "--out", str(out), "--quiet"]) == 0
+    rows = _rows(out / "stability.csv")
+    assert list(rows[0]) == bench.STABILITY_COLUMNS + ["control"]
+    control = [r for r in rows if r["control"] == "True"]
+    assert len(control) == 1 and control[0]["status"] == "diverged" and control[0]["reason"]
+    assert float(control[0]["t_reached"]) < 0.1
+    assert all(r["status"] == "survived" for r in rows if r["control"] == "False")
+    assert (out / "stability.png").stat().st_size > 5000
+    # a second run reuses every stored cell: the cell files are not rewritten
+    stamps = {p.name: p.stat().st_mtime_ns for p in (out / "cells").iterdir()}
+    assert bench.main_bench(["stability", "--quick", "--out", str(out), "--quiet"]) == 0
+    assert stamps == {p.name: p.stat().st_mtime_ns for p in (out / "cells").iterdir()}
+
+    assert bench.main_bench(["accuracy", "--quick", "--out", str(out), "--quiet"]) == 0
+    rows = _rows(out / "accuracy.csv")
+    assert list(rows[0]) == bench.ACCURACY_COLUMNS and len(rows) == 3
+    assert all(0 <= float(r["rms_Z"]) < 0.5 and float(r["wall_s"]) > 0 for r in rows)
+    assert (out / "accuracy.png").stat().st_size > 5000
+
+    assert bench.main_bench(["speed", "--quick", "--out", str(out), "--quiet"]) == 0
+    rows = _rows(out / "speed.csv")
+    assert list(rows[0]) == bench.SPEED_COLUMNS and len(rows) == 3
+    assert all(float(r["particle_steps_per_s"]) > 1e4 for r in rows)
+    assert (out / "speed.png").stat().st_size > 5000
+
+
+def test_bad_bench_input(capsys):
+    assert bench.main_bench(["stability", "--quick", "--methods", "lbm", "--out", "/tmp/never"]) == 2
+    err = capsys.readouterr().err
+    assert "--methods = 'lbm'" in err and err.count("\n") == 1
