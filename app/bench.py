@@ -383,22 +383,26 @@ def _plot_stability(path, rows, methods, viscs, dxs, t_end):
     plt = _pyplot()
     fig, axes = plt.subplots(1, len(dxs), figsize=(4.6 * len(dxs) + 1, 3.6), squeeze=False)
     for ax, dx in zip(axes[0], dxs):
-        grid = np.full((len(methods), len(viscs)), np.nan)
+        grid = np.full((len(methods), len(viscs)), np.nan)  # t reached / t_end of the diverged cells
         for r in rows:
-            if r["dx"] == dx:
-                grid[methods.index(r["method"]), viscs.index(r["visc_mult"])] = r["t_reached"]
-        im = ax.imshow(grid / t_end, cmap="RdYlGn", vmin=0, vmax=1, aspect="auto")
+            if r["dx"] == dx and r["status"] != "survived":
+                grid[methods.index(r["method"]), viscs.index(r["visc_mult"])] = r["t_reached"] / t_end
+        im = ax.imshow(grid, cmap="YlOrRd_r", vmin=0, vmax=1, aspect="auto")
         for i, m in enumerate(methods):
             for j, v in enumerate(viscs):
                 r = next((r for r in rows if r["dx"] == dx and r["method"] == m and r["visc_mult"] == v), None)
-                if r is not None:
-                    txt = "ok" if r["status"] == "survived" else f"{r['t_reached']:.2f} s"
-                    ax.text(j, i, txt, ha="center", va="center", fontsize=8)
+                if r is None:
+                    continue
+                if r["status"] == "survived":
+                    ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, color="tab:green"))
+                    ax.text(j, i, "survived", ha="center", va="center", fontsize=8, color="white")
+                else:
+                    ax.text(j, i, f"{r['t_reached']:.2f} s", ha="center", va="center", fontsize=8)
         ax.set_xticks(range(len(viscs)), [f"x{v:g}" for v in viscs])
         ax.set_yticks(range(len(methods)), methods)
         ax.set_xlabel("viscosity multiplier")
-        ax.set_title(f"dx = {1000 * dx:g} mm: survived to {t_end:g} s?")
-    fig.colorbar(im, ax=axes[0].tolist(), label="t reached / t_end")
+        ax.set_title(f"dx = {1000 * dx:g} mm: to t = {t_end:g} s")
+    fig.colorbar(im, ax=axes[0].tolist(), label="diverged: t reached / t_end (green: survived)")
     _save(fig, path)
 
 
