@@ -118,6 +118,7 @@ def main(argv=None) -> int:
 
 
 SUBCOMMANDS = {"validate": ("app.validate", "main_validate"), "compare": ("app.compare", "main_compare"),
+               "channel-stats": ("app.channel", "main_channel_stats"),
                "bench": ("app.bench", "main_bench")}
 
 

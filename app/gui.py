@@ -39,6 +39,8 @@ from .render import COLORMAP_POINTS
 EXIT_OK, EXIT_NO_WINDOW, EXIT_INTERRUPTED = 0, 2, 130
 FIX_HINT = ("on Debian or Ubuntu install Mesa's Vulkan driver (sudo apt-get install mesa-vulkan-drivers), "
             "or run without a window: sph-app --headless --frames DIR")
+DISPLAY_HINT = ("run it in a desktop session or under xvfb-run (sudo apt-get install xvfb), render offscreen with "
+                "--gui-offscreen, or run without a window: sph-app --headless --frames DIR")
 FIELD_ID = {f: k for k, f in enumerate(gs.FIELDS)}
 WALL_RGB = (0.50, 0.50, 0.50)
 SLIP_RGB = (0.67, 0.67, 0.67)
@@ -83,8 +85,8 @@ def _quiet_stderr():
         os.close(saved)
 
 
-def _no_window(reason: str) -> int:
-    sys.stderr.write(f"sph-app: error: cannot open the window: {reason}; {FIX_HINT}\n")
+def _no_window(reason: str, hint: str = FIX_HINT) -> int:
+    sys.stderr.write(f"sph-app: error: cannot open the window: {reason}; {hint}\n")
     return EXIT_NO_WINDOW
 
 
@@ -330,6 +332,9 @@ class OrbitCamera:
         return self.target + self.distance * np.array([cp * math.sin(self.yaw), math.sin(self.pitch),
                                                        cp * math.cos(self.yaw)])
 
+    def state(self) -> dict:
+        return {"yaw": round(self.yaw, 4), "pitch": round(self.pitch, 4), "distance": round(self.distance, 4)}
+
     def orbit(self, dyaw, dpitch):
         self.yaw += dyaw
         self.pitch = min(max(self.pitch + dpitch, -1.45), 1.45)
@@ -390,17 +395,17 @@ def tank_edges(scene_obj, top: float):
 class Recorder:
     """Frames to an MP4 (imageio-ffmpeg) or, without ffmpeg, to a folder of PNGs."""
 
-    def __init__(self, base: Path):
+    def __init__(self, folder: Path, stem: str):
         self.n = 0
         self.writer = None
         try:
             import imageio.v2 as imageio
             import imageio_ffmpeg  # noqa: F401  (the 'video' extra)
-            self.path = base.with_suffix(".mp4")
+            self.path = unique_path(folder, stem, ".mp4")
             self.writer = imageio.get_writer(str(self.path), fps=VIDEO_FPS, codec="libx264", quality=7,
                                              macro_block_size=2, ffmpeg_log_level="error")
         except Exception:  # no ffmpeg: PNG frames
-            self.path = base
+            self.path = unique_path(folder, stem, "")
             self.path.mkdir(parents=True, exist_ok=True)
 
     def add(self, img: np.ndarray):
@@ -419,8 +424,8 @@ class Recorder:
 
 def window_image(window) -> np.ndarray:
     """The frame drawn so far as (H, W, 3) uint8, top row first."""
-    a = window.get_image_buffer_as_numpy()  # (W, H, 4) floats, y up
-    return np.ascontiguousarray((np.clip(a[:, ::-1, :3], 0, 1) * 255 + 0.5).astype(np.uint8).transpose(1, 0, 2))
+    a = window.get_image_buffer_as_numpy()  # (W, H, 4) floats in [0, 1], y up
+    return (a.transpose(1, 0, 2)[::-1, :, :3] * 255.0 + 0.5).astype(np.uint8)
 
 
 def unique_path(folder: Path, stem: str, suffix: str) -> Path:
@@ -434,12 +439,11 @@ def unique_path(folder: Path, stem: str, suffix: str) -> Path:
 
 # ---------------------------------------------------------------- the window
 class GuiApp:
-    def __init__(self, cfg: dict, scene_obj, sim, ctrl: gs.GuiController, args, log_file=None):
+    def __init__(self, cfg: dict, scene_obj, sim, ctrl: gs.GuiController, args):
         self.cfg, self.scene, self.sim, self.ctrl, self.args = cfg, scene_obj, sim, ctrl, args
         self.offscreen = bool(getattr(args, "gui_offscreen", False))
         self.out_dir = Path(getattr(args, "gui_out", None) or ".")
         self.max_frames = getattr(args, "gui_frames", None)
-        self.log_file = log_file
         script = getattr(args, "_gui_script_items", None)
         self.script = gs.ScriptPlayer(script) if script else None
         self.recorder = None
@@ -544,7 +548,8 @@ class GuiApp:
         actions = []
         lay = self.lay
         # read-outs, top left over the empty part of the tank
-        g.begin("read-outs", 0.01, 0.01, min(0.36, 420 / self.W), 0.0)
+        box_w = min(0.36, 420 / self.W)
+        g.begin("read-outs", 0.01, 0.01, box_w, (35 + 7 * 17) / self.H)  # GGUI sizes a window once: 7 lines
         g.text(f"t = {st['t']:.4f} s   step {st['step']}   dt = {st['dt']:.2e} s")
         g.text(f"particles: {st['n_fluid']} fluid + {st['n'] - st['n_fluid']} wall = {st['n']}")
         g.text(f"{st['steps_per_s']:.0f} steps/s   {st['sim_per_wall']:.3f} sim s per wall s")
@@ -552,18 +557,21 @@ class GuiApp:
                f"{' (auto)' if st['auto_steps'] else ''}")
         g.text(f"{st['method']}   C_S = {st['cs']:.3f}   viscosity x{st['visc_mult']:.3g}")
         if st["state"] == "diverged":
-            lines = textwrap.wrap("DIVERGED: " + st["diverged"], 58)
-            for ln in lines[:6]:
-                g.text(ln, color=BAD_RGB)
-            g.text("r resets to t = 0; or change the model and resume", color=BAD_RGB)
+            g.text("stability: DIVERGED (below); r resets to t = 0", color=BAD_RGB)
         elif st["state"] == "paused":
-            why = {"t_end": f" at t_end = {c.t_end:g} s (resume continues)", "user": ""}.get(st["pause_reason"], "")
-            g.text("stable: paused" + why, color=WARN_RGB)
+            why = {"t_end": f" at t_end = {c.t_end:g} s (space continues)"}.get(st["pause_reason"], "")
+            g.text("stability: stable, paused" + why, color=WARN_RGB)
         else:
-            g.text("stable: running", color=OK_RGB)
+            g.text("stability: stable, running", color=OK_RGB)
         if self.recorder is not None:
             g.text(f"recording {self.recorder.path.name}: {self.recorder.n} frames", color=BAD_RGB)
         g.end()
+        if st["state"] == "diverged":
+            g.begin("stability: diverged", 0.01, 0.03 + (35 + 7 * 17) / self.H, box_w, (35 + 9 * 17) / self.H)
+            for ln in textwrap.wrap(st["diverged"], 58)[:7]:
+                g.text(ln, color=BAD_RGB)
+            g.text("r: reset to t = 0; or change the model, then space", color=BAD_RGB)
+            g.end()
 
         bx = lay["bar"][0]
         g.begin("colour", (bx - 14) / self.W, 0.004, 118 / self.W, 54 / self.H)
@@ -590,7 +598,7 @@ class GuiApp:
             actions.append(("visc", gs.log_visc_to_mult(u)))
         g.text(f"  viscosity x{st['visc_mult']:.3g}" + (" (the method's default)" if st["visc_default"]
                                                          else " (set here)"))
-        if not st["visc_default"] and g.button("viscosity: method default"):
+        if g.button("viscosity: the method's default") and not st["visc_default"]:
             actions.append(("visc_default", None))
         g.text("Run", color=HEAD_RGB)
         if g.button("Resume (space)" if c.paused else "Pause (space)"):
@@ -652,8 +660,7 @@ class GuiApp:
         if self.recorder is None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             s = self.sim
-            self.recorder = Recorder(unique_path(self.out_dir, f"{self.scene.name}_{s.params.method}"
-                                                 f"_t{s.t:.4f}s_video", ""))
+            self.recorder = Recorder(self.out_dir, f"{self.scene.name}_{s.params.method}_t{s.t:.4f}s_video")
             self.ctrl.log("record_start", path=str(self.recorder.path))
         else:
             self.recorder.close()
@@ -721,7 +728,8 @@ class GuiApp:
                 ctrl.log("status", **{k: st[k] for k in ("state", "dt", "method", "cs", "visc_mult", "field",
                                                          "steps_per_frame", "auto_steps", "fps", "steps_per_s",
                                                          "sim_per_wall", "step_time", "draw_time")},
-                         panel_time=self._draw_ema, show_time=self._show_ema)
+                         panel_time=self._draw_ema, show_time=self._show_ema,
+                         **({"camera": self.camera.state()} if self.sim.dim == 3 else {}))
             if self.max_frames is not None and ctrl.frames >= self.max_frames:
                 self.quit = True
         return self.close(time.perf_counter() - t_start)
@@ -801,11 +809,13 @@ def run_gui(cfg: dict, args) -> int:
     run = cfg["run"]
     backend.use(run["arch"], run["precision"], run["threads"])
     why = vulkan_problem()
-    if why is None and not offscreen:
-        from .gui_x11 import display_problem
-        why = display_problem()
     if why is not None:
         return _no_window(why)
+    if not offscreen:
+        from .gui_x11 import display_problem
+        why = display_problem()
+        if why is not None:
+            return _no_window(why, DISPLAY_HINT)
     scene_obj = cfgmod.build_scene(cfg)
     sim = Simulation(scene_obj, cfgmod.build_params(cfg))
     log = _JsonLog(getattr(args, "gui_log", None))

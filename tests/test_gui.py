@@ -1,11 +1,11 @@
 """The interactive window: its controller without a window, its pieces, no-Vulkan / no-display exits,
 and a real window under Xvfb driven by xdotool (skipped where xvfb-run, xdotool or lavapipe are missing)."""
+import glob
 import json
 import os
 import shutil
 import subprocess
 import sys
-import textwrap
 import time
 from pathlib import Path
 
@@ -16,8 +16,7 @@ from app import gui_state as gs
 from solver import Params, Simulation, scene
 
 ROOT = Path(__file__).resolve().parents[1]
-LAVAPIPE = [p for p in ("/usr/share/vulkan/icd.d/lvp_icd.x86_64.json", "/usr/share/vulkan/icd.d/lvp_icd.json",
-                        "/usr/share/vulkan/icd.d/lvp_icd.aarch64.json") if os.path.exists(p)]
+LAVAPIPE = glob.glob("/usr/share/vulkan/icd.d/lvp_icd*.json")  # Mesa's CPU Vulkan (mesa-vulkan-drivers)
 COARSE = ["--preset", "dambreak", "--dx", "0.0073"]
 
 
@@ -255,9 +254,10 @@ def test_layout_letterboxes_the_view_left_of_the_colour_bar_and_panel():
     assert len(segs) == 7 + 1 + 5 and all(0 <= c <= 20 for s in segs for p in s for c in p)
 
 
-def _cli(args, env=None, timeout=120):
-    return subprocess.run([sys.executable, "-m", "app.cli", *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout, env={**os.environ, **(env or {})})
+def _cli(args, env=None, timeout=120, cwd=None):
+    """sph-app in a subprocess; run from cwd (the window leaves nothing there: imgui.ini is removed)."""
+    return subprocess.run([sys.executable, "-m", "app.cli", *args], cwd=cwd or ROOT, capture_output=True, text=True,
+                          timeout=timeout, env={**os.environ, "PYTHONPATH": str(ROOT), **(env or {})})
 
 
 def test_no_vulkan_says_how_to_fix_it_in_one_line_and_exits_2():
@@ -294,18 +294,21 @@ def _image_checks(path: Path):
 @pytest.mark.skipif(not LAVAPIPE, reason="no Mesa lavapipe Vulkan driver (apt-get install mesa-vulkan-drivers)")
 def test_offscreen_window_with_a_script(tmp_path):
     script = tmp_path / "s.txt"
-    script.write_text("3 cs 0.2\n4 method xsph\n5 field pressure\n12 save\n14 quit\n")
+    script.write_text("3 cs 0.2\n4 method xsph\n5 field pressure\n8 record\n12 record\n12 save\n14 quit\n")
     log = tmp_path / "log.jsonl"
     r = _cli([*COARSE, "--gui-offscreen", "--gui-script", str(script), "--gui-log", str(log),
-              "--gui-out", str(tmp_path), "--steps-per-frame", "4"])
+              "--gui-out", str(tmp_path / "out"), "--steps-per-frame", "4"], cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     ev = [json.loads(ln) for ln in log.read_text().splitlines()]
     quit_ = ev[-1]
-    assert quit_["event"] == "quit" and quit_["method"] == "xsph" and quit_["cs"] == 0.2 and quit_["step"] == 15 * 4  # frames 0..14, 4 steps each
+    assert quit_["event"] == "quit" and quit_["method"] == "xsph" and quit_["cs"] == 0.2
+    assert quit_["step"] == 15 * 4  # frames 0 to 14, 4 steps each
     saved = [e for e in ev if e["event"] == "saved"]
     assert len(saved) == 1 and Path(saved[0]["path"]).exists()
     _image_checks(Path(saved[0]["path"]))
-    assert not (ROOT / "imgui.ini").exists() or (ROOT / "imgui.ini").stat().st_mtime < time.time() - 600
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["log.jsonl", "out", "s.txt"]  # no imgui.ini left
+    videos = [e for e in ev if e["event"] == "record_stop"]  # frames 8 to 11
+    assert len(videos) == 1 and Path(videos[0]["path"]).exists() and videos[0]["frames"] == 4
 
 
 # ---------------------------------------------------------------- a real window, real input
@@ -314,7 +317,7 @@ import json, os, re, subprocess, sys, time
 root, out, script = sys.argv[1], sys.argv[2], sys.argv[3]
 log = os.path.join(out, "log.jsonl")
 app = subprocess.Popen([sys.executable, "-m", "app.cli", "--preset", "dambreak", "--gui-log", log,
-                        "--gui-out", out, "--gui-script", script], cwd=root,
+                        "--gui-out", out, "--gui-script", script], cwd=out,
                        stdout=open(os.path.join(out, "app.out"), "w"), stderr=subprocess.STDOUT)
 
 def events():
@@ -339,15 +342,17 @@ def xdo(*a):
     subprocess.run(["xdotool", *a], check=True, timeout=20)
 
 title = f"sph-app: dambreak (pid {app.pid})"
-wid = subprocess.run(["xdotool", "search", "--sync", "--name", "^" + re.escape(title) + "$"], capture_output=True, text=True,
-                     timeout=40).stdout.split()[0]
+wid = subprocess.run(["xdotool", "search", "--sync", "--name", "^" + re.escape(title) + "$"],
+                     capture_output=True, text=True, timeout=40).stdout.split()[0]
 xdo("windowfocus", "--sync", wid)
 wait_for(lambda ev: any(e["event"] == "cs" and e["value"] == 0.2 for e in ev), "the scripted C_S")
 wait_for(lambda ev: ev[-1]["step"] >= 40, "40 steps")
 xdo("key", "3")                        # method present (digits reach us over our own X11 connection)
 wait_for(lambda ev: any(e["event"] == "method" and e["value"] == "present" for e in ev), "method 3")
-# drag the C_S slider (8th row of the panel) to beyond its right end: C_S = 0.3
-x0, y = 1280 - 400 + 8, 162
+# drag the C_S slider to beyond its right end: C_S = 0.3. Dear ImGui's default layout puts the panel's
+# rows at: title bar 19 px, padding 8, text 17, 4 checkboxes of 23, text 17, then the slider (19 px high),
+# 8 px in from the panel's left edge (the panel: the right 400 px of the 1280 px window)
+x0, y = 1280 - 400 + 8, 19 + 8 + 17 + 4 * 23 + 17 + 9
 xdo("mousemove", "--window", wid, str(x0 + 60), str(y))
 time.sleep(0.3)
 xdo("mousedown", "1")
@@ -381,7 +386,7 @@ def test_real_window_under_xvfb_with_xdotool(tmp_path):
     script = tmp_path / "script.txt"
     script.write_text("10 cs 0.2   # a scripted slider change; the rest is real input\n")
     t0 = time.time()
-    r = subprocess.run(["xvfb-run", "-a", "-s", "-screen 0 1280x800x24", sys.executable, str(driver), str(ROOT),
+    r = subprocess.run(["xvfb-run", "-a", "-s", "-screen 0 1920x1080x24", sys.executable, str(driver), str(ROOT),
                         str(tmp_path), str(script)], capture_output=True, text=True, timeout=120,
                        env={**os.environ, "PYTHONPATH": str(ROOT)})
     app_out = (tmp_path / "app.out").read_text() if (tmp_path / "app.out").exists() else ""
@@ -396,6 +401,4 @@ def test_real_window_under_xvfb_with_xdotool(tmp_path):
     _image_checks(saved)
     status = [e for e in ev if e["event"] == "status" and e["state"] == "running"]
     assert status and max(e["fps"] for e in status) >= gs.MIN_FPS
-    if os.environ.get("SPH_APP_SCREENSHOT"):  # refresh the README's screenshot
-        shutil.copy(saved, ROOT / "screenshots" / "gui_dambreak.png")
     assert time.time() - t0 < 90
