@@ -178,13 +178,14 @@ t0 = time.perf_counter()
 from solver import backend, scene, Simulation, Params
 backend.init('cpu')
 t1 = time.perf_counter()
-sim = Simulation(scene.dam_break(0.0073), Params(method='present'))
+sc = scene.dam_break(0.0073)
 t2 = time.perf_counter()
+sim = Simulation(sc, Params(method='present'))  # the constructor runs (and compiles) the sort and update kernels
 sim.step()
 t3 = time.perf_counter()
 sim.step()
 t4 = time.perf_counter()
-print(t1 - t0, t3 - t2 - (t4 - t3), t4 - t3)
+print(t1 - t0, t3 - t2 - 2 * (t4 - t3), t4 - t3)
 """
 
 
@@ -244,10 +245,14 @@ def bench_speed(out: Path, quick: bool, methods, threads, fresh: bool, quiet: bo
     comp = cells.get("compile") if not quick else None
     if comp is None and not quick:
         comp = cells.put("compile", compile_times())
-    write_csv(out / "speed.csv", rows, SPEED_COLUMNS)
+    # the CSV holds every stored speed cell of the folder (all thread counts); the chart this run's
+    all_rows = [json.loads(p.read_text()) for p in sorted(cache.glob("speed_*.json"))]
+    write_csv(out / "speed.csv", sorted(all_rows, key=lambda r: (r["threads"] or 0, r["dim"], r["method"],
+                                                                 r["n_fluid"])), SPEED_COLUMNS)
     summary = {"machine": _machine(threads), "rows": rows, "phases_ms_per_step": phases, "compile": comp}
-    (out / "speed.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
-    _plot_speed(out / "speed.png", rows, phases)
+    (out / (f"speed_{threads or 'all'}threads.json" if not quick else "speed.json")).write_text(
+        json.dumps(summary, indent=2, default=float) + "\n")
+    _plot_speed(out / f"speed_{threads or 'all'}threads.png" if not quick else out / "speed.png", rows, phases)
     return summary
 
 
