@@ -43,7 +43,8 @@ def _choice(*opts):
 
 
 COMMON_SCENE = {
-    "case": Key(str, "dambreak", "one of dambreak, tank_at_rest", _choice("dambreak", "tank_at_rest")),
+    "case": Key(str, "dambreak", "one of dambreak, tank_at_rest, open_channel",
+                _choice("dambreak", "tank_at_rest", "open_channel")),
     "dim": Key(int, 2, "2 or 3", _choice(2, 3)),
     "dx": Key(float, 0.004, "a particle spacing > 0 in metres", _pos),
     "h_factor": Key(float, 1.3, "h / dx from 1.0 to 2.5 (physics.md 3.1: 1.3)", lambda v: 1.0 <= v <= 2.5),
@@ -60,6 +61,15 @@ CASE_SCENE = {
     "tank_at_rest": {
         "depth": Key(float, 0.292, "a depth > 0 in metres", _pos),
         "tank_length": Key(float, 0.584, "a length > 0 in metres", _pos),
+    },
+    "open_channel": {  # physics.md 5.3; solver.scene.open_channel
+        "depth": Key(float, 0.229, "a depth H > 0 in metres", _pos),
+        "bulk_velocity": Key(float, 0.524, "a target bulk velocity U > 0 in m/s", _pos),
+        "length_over_depth": Key(float, 4.2, "the periodic length / H, > 0 (at least 3 x 2h)", _pos),
+        "width_over_depth": Key(float, 2.0, "the periodic width / H, > 0 (3D only; at least 3 x 2h)", _pos),
+        "headroom": Key(float, 2.0, "the box height above the surface / H, > 0", _pos),
+        "fluctuation": Key(float, 0.1, "the initial fluctuations' standard deviation / u*, >= 0", _nonneg),
+        "seed": Key(int, 0, "an integer seed >= 0 of the initial fluctuations", _nonneg),
     },
 }
 SCHEMA = {
@@ -241,6 +251,14 @@ def _cross_checks(cfg):
         smallest = s["depth"]
     if s["dx"] > smallest / 2:
         raise ConfigError("scene.dx", s["dx"], f"at most {smallest / 2:.4g} m (two particles across the water)")
+    if s["case"] == "open_channel":  # periodic lengths of whole lattices, at least 3 x 2h (physics.md 3.8)
+        h = s["h_factor"] * s["dx"]
+        sides = [("length_over_depth", "length")] + ([("width_over_depth", "width")] if s["dim"] == 3 else [])
+        for key, name in sides:
+            length = round(s[key] * s["depth"] / s["dx"]) * s["dx"]
+            if length < 6 * h:
+                raise ConfigError(f"scene.{key}", s[key], f"a periodic {name} of at least 3 x 2h = {6 * h:.4g} m "
+                                  f"(here {length:.4g} m: raise it or refine dx)")
     n_est = _particle_estimate(s)
     if n_est > 20_000_000:
         raise ConfigError("scene.dx", s["dx"], f"a spacing giving at most 20 million particles (about {n_est:.3g})")
@@ -250,6 +268,9 @@ def _particle_estimate(s):
     dx, dim = s["dx"], s["dim"]
     if s["case"] == "dambreak":
         area = s["column_width"] * s["column_height"]
+    elif s["case"] == "open_channel":
+        area = s["depth"] ** 2 * s["length_over_depth"]
+        return area / dx**2 * (s["width_over_depth"] * s["depth"] / dx if dim == 3 else 1)
     else:
         area = s["depth"] * s["tank_length"]
     n2 = area / dx**2
@@ -268,6 +289,11 @@ def build_scene(cfg: dict) -> scenes.Scene:
     if s["case"] == "dambreak":
         sc = scenes.dam_break(column_width=s["column_width"], column_height=s["column_height"],
                               tank_length=s["tank_length"], tank_height=s["tank_height"], across=s["across"], **common)
+    elif s["case"] == "open_channel":
+        common.pop("width_particles")
+        sc = scenes.open_channel(depth=s["depth"], bulk_velocity=s["bulk_velocity"],
+                                 length_over_depth=s["length_over_depth"], width_over_depth=s["width_over_depth"],
+                                 headroom=s["headroom"], fluctuation=s["fluctuation"], seed=s["seed"], **common)
     else:
         sc = scenes.tank_at_rest(depth=s["depth"], length=s["tank_length"], **common)
     sc.validate()

@@ -265,6 +265,141 @@ def periodic_box(counts, dx: float = 0.01, h_factor: float = 1.3, velocity=None,
                  body_force=(0.0,) * dim, c0=c0, rho0=rho0, nu=nu, info={"case": "periodic_box"})
 
 
+KAPPA = 0.41  # von Karman constant of the log law (physics.md 5.3)
+LOG_B = 5.0  # additive constant of the log law u+ = ln(y+)/kappa + B
+
+
+def log_law_crossing(kappa: float = KAPPA, b: float = LOG_B) -> float:
+    """y+ where the linear sublayer u+ = y+ meets the log law u+ = ln(y+)/kappa + B (10.8 for 0.41, 5.0)."""
+    y = 11.0
+    for _ in range(50):  # Newton on f(y) = y - ln(y)/kappa - b
+        y -= (y - math.log(y) / kappa - b) / (1.0 - 1.0 / (kappa * y))
+    return y
+
+
+def log_law_u_plus(y_plus, kappa: float = KAPPA, b: float = LOG_B):
+    """u+ of the wall law: y+ below the crossing (about 11), ln(y+)/kappa + B above it; continuous."""
+    yp = np.asarray(y_plus, dtype=float)
+    yc = log_law_crossing(kappa, b)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        log = np.log(np.maximum(yp, 1e-300)) / kappa + b
+    return np.where(yp < yc, np.maximum(yp, 0.0), log)
+
+
+def friction_velocity(bulk_velocity: float, depth: float, nu: float, kappa: float = KAPPA,
+                      b: float = LOG_B) -> float:
+    """u* of the depth-averaged log law: U/u* = ln(H u*/nu)/kappa + B - 1/kappa (physics.md 5.3).
+
+    (1/H) int_0^H [ln(y u*/nu)/kappa + B] dy = ln(H u*/nu)/kappa + B - 1/kappa: the bulk velocity
+    of a log profile over the whole depth (the thin sublayer's correction is O(nu/(H u*)), below
+    1e-3 for both of the paper's cases). Solved by Newton's method on
+    f(u*) = u* [ln(H u*/nu)/kappa + B - 1/kappa] - U, f' = ln(H u*/nu)/kappa + B;
+    from u* = U/20 it converges in 4 to 6 iterations to round-off.
+    """
+    U, H = float(bulk_velocity), float(depth)
+    if not (U > 0 and H > 0 and nu > 0):
+        raise ConfigError("scene.bulk_velocity", U, "a bulk velocity > 0 with a depth > 0 and nu > 0")
+    us = U / 20.0
+    for _ in range(100):
+        lg = math.log(H * us / nu) / kappa + b
+        f = us * (lg - 1.0 / kappa) - U
+        step = f / lg
+        us_new = us - step
+        us = us_new if us_new > 0 else 0.5 * us
+        if abs(step) < 1e-14 * us:
+            break
+    if H * us / nu < math.e * log_law_crossing(kappa, b):
+        raise ConfigError("scene.bulk_velocity", U, f"a flow with H u*/nu well above the sublayer "
+                          f"(here {H * us / nu:.3g}: the log law does not describe it)")
+    return us
+
+
+def log_law_profile(y, u_star: float, nu: float, kappa: float = KAPPA, b: float = LOG_B):
+    """u(y) = u* u+(y u*/nu): linear below y+ of about 11, log law above (the initial open-channel flow)."""
+    return u_star * log_law_u_plus(np.asarray(y, float) * u_star / nu, kappa, b)
+
+
+def open_channel(dx: float | None = None, h_factor: float = 1.3, dim: int = 3, depth: float = 0.229,
+                 bulk_velocity: float = 0.524, length_over_depth: float = 4.2, width_over_depth: float = 2.0,
+                 headroom: float = 2.0, fluctuation: float = 0.1, seed: int = 0, c0: float | None = None,
+                 kappa: float = KAPPA, log_b: float = LOG_B, g: float = G, rho0: float = RHO0_WATER,
+                 nu: float = NU_WATER) -> Scene:
+    """Open-channel flow over a flat no-slip bed, periodic in x and z (physics.md 5.3, paper figure 7).
+
+    Axes: x streamwise (periodic, length_over_depth H), y vertical (bed at y = 0, wall layers below,
+    free surface at y = H), z spanwise (periodic, width_over_depth H; 3D only). dx defaults to H/10.
+    The lattice counts are round(L/dx), round(H/dx), round(W/dx); H, L and W are then those counts
+    times dx, so the periodic lengths hold whole lattices.
+
+    Driving: body force (g S, -g, 0) with S = u*^2 / (g H) and u* from the depth-averaged log law
+    for the target bulk velocity U (friction_velocity), so that a flow with the log-law friction
+    at bulk velocity U is in equilibrium (bed shear rho u*^2 = rho g H S).
+    Initial state: hydrostatic density; u = the wall law (log law, linear below y+ of about 11) plus
+    Gaussian fluctuations of standard deviation fluctuation * u* on every component
+    (numpy default_rng(seed); their mean over the fluid is removed, so the bulk velocity is the
+    profile's). c0 = 10 max(1.5 U, sqrt(g H)) (physics.md 3.2). The box reaches headroom * H above
+    the surface so that splashes stay inside it.
+    """
+    _check_builder(dx if dx is not None else 1.0, h_factor, dim)
+    for key, val in (("scene.depth", depth), ("scene.bulk_velocity", bulk_velocity),
+                     ("scene.length_over_depth", length_over_depth), ("scene.width_over_depth", width_over_depth),
+                     ("scene.headroom", headroom)):
+        if not (isinstance(val, (int, float)) and val > 0 and math.isfinite(val)):
+            raise ConfigError(key, val, "a positive number")
+    if not (isinstance(fluctuation, (int, float)) and fluctuation >= 0):
+        raise ConfigError("scene.fluctuation", fluctuation, "a number >= 0 (a fraction of u*)")
+    dx = depth / 10.0 if dx is None else float(dx)
+    h = h_factor * dx
+    nl = wall_layers(h, dx)
+    ny = int(round(depth / dx))
+    nx = int(round(length_over_depth * depth / dx))
+    nz = int(round(width_over_depth * depth / dx))
+    if ny < 2:
+        raise ConfigError("scene.dx", dx, f"at most {depth / 2:.4g} m (two particles across the depth)")
+    H, L, W = ny * dx, nx * dx, nz * dx
+    for ax, (name, length) in enumerate((("length", L), ("width", W))[: dim - 1]):
+        if length < 6.0 * h:
+            raise ConfigError(f"scene.{name}_over_depth", length_over_depth if ax == 0 else width_over_depth,
+                              f"a periodic {name} of at least 3 x 2h = {6 * h:.4g} m (here {length:.4g} m)")
+    u_star = friction_velocity(bulk_velocity, H, nu, kappa, log_b)
+    slope = u_star**2 / (g * H)
+    c0 = sound_speed(1.5 * bulk_velocity, H, g) if c0 is None else c0  # U_max = 1.5 U (physics.md 3.2)
+    if dim == 2:
+        fluid = lattice((0.0, 0.0), (nx, ny), dx)
+        bed = lattice((0.0, -nl * dx), (nx, nl), dx)
+    else:
+        fluid = lattice((0.0, 0.0, 0.0), (nx, ny, nz), dx)
+        bed = lattice((0.0, -nl * dx, 0.0), (nx, nl, nz), dx)
+    nf = len(fluid)
+    x = np.concatenate([fluid, bed])
+    kind = np.concatenate([np.zeros(nf, np.int8), np.full(len(bed), WALL, np.int8)])
+    v = np.zeros_like(x)
+    v[:nf, 0] = log_law_profile(fluid[:, 1], u_star, nu, kappa, log_b)
+    if fluctuation > 0:
+        noise = np.random.default_rng(seed).standard_normal((nf, dim)) * (fluctuation * u_star)
+        v[:nf] += noise - noise.mean(axis=0)
+    rho = np.full(len(x), rho0)
+    rho[:nf] = hydrostatic_density(fluid[:, 1], H, rho0, c0, g)
+    lo = [0.0, -nl * dx - dx]
+    hi = [L, H * (1.0 + headroom)]
+    per = [True, False]
+    body = [g * slope, -g]
+    if dim == 3:
+        lo.append(0.0)
+        hi.append(W)
+        per.append(True)
+        body.append(0.0)
+    return Scene(name="open_channel", dim=dim, dx=dx, h=h, x=x, v=v, rho=rho, kind=kind, box_lo=tuple(lo),
+                 box_hi=tuple(hi), periodic=tuple(per), body_force=tuple(body), c0=c0, rho0=rho0, nu=nu,
+                 info={"case": "open_channel", "depth": H, "length": L, "width": W if dim == 3 else None,
+                       "bulk_velocity": float(bulk_velocity), "u_star": u_star, "slope": slope, "g": g,
+                       "kappa": kappa, "log_b": log_b, "fluctuation": float(fluctuation), "seed": int(seed),
+                       "wall_layers": nl, "counts": (nx, ny, nz) if dim == 3 else (nx, ny),
+                       "re_target": float(bulk_velocity) * H / nu,
+                       "fr_target": float(bulk_velocity) / math.sqrt(g * H),
+                       "initial_bulk_velocity": float(v[:nf, 0].mean())})
+
+
 def _check_builder(dx, h_factor, dim):
     if dim not in (2, 3):
         raise ConfigError("scene.dim", dim, "2 or 3")

@@ -1,0 +1,252 @@
+"""Open-channel flow (physics.md 5.3): the scene, periodic faces, the statistics, short preset runs."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from app import channel, config
+from solver import Params, Simulation, scene
+from solver.errors import ConfigError
+from solver.scene import FLUID, WALL
+
+NU, G = 1.0e-6, 9.81
+
+
+# ---------------------------------------------------------------- scene
+
+def test_friction_law_and_slope():
+    """u* solves the depth-averaged log law; S = u*^2/(g H); the initial profile is the wall law."""
+    for H, U in ((0.229, 0.524), (0.0134, 1.49)):
+        us = scene.friction_velocity(U, H, NU)
+        assert abs(U / us - (math.log(H * us / NU) / 0.41 + 5.0 - 1 / 0.41)) < 1e-10
+        sc = scene.open_channel(depth=H, bulk_velocity=U, fluctuation=0.0)
+        assert sc.info["u_star"] == pytest.approx(us, rel=1e-12)
+        assert sc.body_force[0] == pytest.approx(G * us**2 / (G * H), rel=1e-12)  # g S
+        assert sc.body_force[1] == -G and sc.body_force[2] == 0.0
+        assert sc.c0 == pytest.approx(10 * max(1.5 * U, math.sqrt(G * H)))
+        f = sc.kind == FLUID
+        y = sc.x[f, 1]
+        assert np.allclose(sc.v[f, 0], us * scene.log_law_u_plus(y * us / NU))
+        assert abs(sc.v[f, 0].mean() / U - 1) < 0.02  # the lattice average of the log law is close to U
+    yc = scene.log_law_crossing()
+    assert 10.5 < yc < 11.0 and abs(yc - (math.log(yc) / 0.41 + 5.0)) < 1e-12
+    # the targets of physics.md 5.3
+    sub, sup = config.build_scene(config.resolve("open_channel_sub")), config.build_scene(
+        config.resolve("open_channel_super"))
+    assert sub.info["re_target"] == pytest.approx(1.2e5, rel=0.01) and sub.info["fr_target"] == pytest.approx(0.35, abs=0.01)
+    assert sup.info["re_target"] == pytest.approx(2.0e4, rel=0.01) and sup.info["fr_target"] == pytest.approx(4.1, abs=0.02)
+
+
+def test_open_channel_geometry_and_seed():
+    sc = scene.open_channel(dx=0.229 / 10, seed=3)
+    sc.validate()
+    assert sc.info["counts"] == (42, 10, 20) and sc.n_fluid == 8400
+    nl = scene.wall_layers(sc.h, sc.dx)
+    assert np.count_nonzero(sc.kind == WALL) == 42 * 20 * nl
+    assert sc.periodic == (True, False, True)
+    assert sc.box_hi[0] == pytest.approx(42 * sc.dx) and sc.box_hi[2] == pytest.approx(20 * sc.dx)
+    assert sc.box_hi[1] >= 2.9 * sc.info["depth"]  # headroom for splashes
+    assert np.all(sc.x[sc.kind == WALL, 1] < 0) and np.all(sc.x[sc.kind == FLUID, 1] > 0)
+    # hydrostatic density
+    f = sc.kind == FLUID
+    assert np.allclose(sc.rho[f], scene.hydrostatic_density(sc.x[f, 1], sc.info["depth"], sc.rho0, sc.c0))
+    # seeded fluctuations: same seed, same field; zero mean; the requested size
+    again = scene.open_channel(dx=0.229 / 10, seed=3)
+    other = scene.open_channel(dx=0.229 / 10, seed=4)
+    calm = scene.open_channel(dx=0.229 / 10, fluctuation=0.0)
+    assert np.array_equal(sc.v, again.v) and not np.array_equal(sc.v, other.v)
+    d = sc.v[f] - calm.v[f]
+    assert np.allclose(d.mean(0), 0, atol=1e-12)
+    assert d.std() / sc.info["u_star"] == pytest.approx(0.1, rel=0.05)
+    # 2D variant
+    s2 = scene.open_channel(dx=0.229 / 8, dim=2)
+    s2.validate()
+    assert s2.periodic == (True, False) and s2.n_fluid == 34 * 8
+
+
+def test_periodic_lengths_are_checked():
+    with pytest.raises(ConfigError, match="3 x 2h"):
+        scene.open_channel(dx=0.229 / 4, width_over_depth=1.5)  # 6 particles < 7.8 dx
+    with pytest.raises(ConfigError) as err:
+        config.resolve("open_channel_sub", overrides=["scene.width_over_depth=0.5"])
+    assert str(err.value).startswith("scene.width_over_depth") and "3 x 2h" in str(err.value)
+    with pytest.raises(ConfigError, match="scene.dx"):
+        config.resolve("open_channel_sub", overrides=["scene.dx=0.2"])
+
+
+# ---------------------------------------------------------------- periodic faces
+
+def test_particles_crossing_periodic_faces_are_kept():
+    """Fast flow plus a spanwise drift: many particles cross x = L and z = W (and z = 0); none is lost
+    or duplicated, the count and the total mass are constant, every particle stays inside the box."""
+    sc = scene.open_channel(dx=0.0134 / 5, depth=0.0134, bulk_velocity=1.49, seed=2)
+    f = sc.kind == FLUID
+    sc.v[f, 2] += np.where(sc.x[f, 2] < 0.5 * sc.box_hi[2], -1.0, 1.0)  # toward both spanwise faces
+    sim = Simulation(sc, Params(method="present"))
+    mass0 = float(sim.m.to_numpy().sum())
+    L, W = sc.box_hi[0], sc.box_hi[2]
+    prev = sim.snapshot().x
+    crossed_x = crossed_z = 0
+    for _ in range(8):
+        for _ in range(25):
+            sim.step()
+        s = sim.snapshot()
+        dxs = s.x[:, 0] - prev[:, 0]
+        dzs = s.x[:, 2] - prev[:, 2]
+        crossed_x += int(np.count_nonzero(dxs < -0.5 * L))
+        crossed_z += int(np.count_nonzero(np.abs(dzs) > 0.5 * W))
+        prev = s.x
+        pid = sim.pid.to_numpy()
+        assert np.array_equal(np.sort(pid), np.arange(sc.n))  # no particle lost or duplicated
+        assert np.count_nonzero(s.kind == FLUID) == sc.n_fluid
+        assert float(sim.m.to_numpy().sum()) == pytest.approx(mass0, rel=1e-6)
+        xf = s.x[s.kind == FLUID]
+        assert np.all((xf[:, 0] >= 0) & (xf[:, 0] < L) & (xf[:, 2] >= 0) & (xf[:, 2] < W))
+        assert np.all(np.isfinite(s.x)) and np.allclose(s.x[s.kind == WALL], sc.x[sc.kind == WALL], atol=1e-7)
+    assert crossed_x > 100 and crossed_z > 100  # the faces were crossed, many times
+
+
+# ---------------------------------------------------------------- statistics on a synthetic field
+
+def _geom(us, H, nx, ny, nz, nu=NU):
+    dx = H / ny
+    return {"dim": 3, "dx": dx, "depth": H, "length": nx * dx, "width": nz * dx, "nu": nu, "visc_mult": 1.0,
+            "g": G, "slope": us**2 / (G * H), "u_star_target": us, "bulk_velocity_target": 1.0,
+            "kappa": 0.41, "log_b": 5.0, "n_fluid": nx * ny * nz, "n_particles": nx * ny * nz, "wall_layers": 3,
+            "method": "synthetic", "cs": 0.0, "flow_through_time": nx * dx / 1.0}
+
+
+def _synthetic(us, H, nx=16, ny=12, nz=8, times=(0.0, 0.5, 1.0, 1.5, 2.0), a=0.0, b=0.0, drift=0.0,
+               profile=None):
+    """Lattice particles with u = the log law at their height (or profile(y)), translated in x with time;
+    +-a on u (checkerboard in x) and +-b on v (checkerboard in z), zero-mean in every plane."""
+    dx = H / ny
+    x0 = scene.lattice((0.0, 0.0, 0.0), (nx, ny, nz), dx)
+    ix, iz = np.rint(x0[:, 0] / dx - 0.5).astype(int), np.rint(x0[:, 2] / dx - 0.5).astype(int)
+    s_u, s_v = np.where(ix % 2 == 0, 1.0, -1.0), np.where(iz % 2 == 0, 1.0, -1.0)
+    u = us * (np.log(x0[:, 1] * us / NU) / 0.41 + 5.0) if profile is None else profile(x0[:, 1])
+    snaps = []
+    for t in times:
+        x = x0.copy()
+        x[:, 0] = np.mod(x[:, 0] + 7 * dx * t, nx * dx)  # carried downstream across the periodic face
+        v = np.zeros_like(x)
+        v[:, 0] = u + a * s_u + drift * t
+        v[:, 1] = b * s_v
+        snaps.append({"t": t, "x": x, "v": v, "kind": np.zeros(len(x), np.int8), "nu_t": np.zeros(len(x))})
+    return snaps
+
+
+def test_statistics_of_a_known_log_profile():
+    us, H, ny = 0.03, 0.2, 12
+    snaps = _synthetic(us, H, ny=ny, a=0.004, b=0.002)
+    geom = _geom(us, H, 16, ny, 8)
+    res = channel.channel_statistics(snaps, geom)
+    s, p = res["summary"], res["profile"]
+    assert s["window"] == [1.0, 2.0] and s["window_snapshots"] == 3  # the last half by default
+    assert s["u_star_slope"] == pytest.approx(us, rel=1e-12)
+    assert s["u_star_bed"] == pytest.approx(us, rel=1e-9)  # steady: momentum balance = slope
+    assert s["u_star_fit"] == pytest.approx(us, rel=1e-9)  # the Clauser fit recovers the law's u*
+    assert s["depth"] == pytest.approx(H, rel=1e-12) and s["depth_from_mass"] == pytest.approx(H, rel=1e-12)
+    assert s["surface_roughness"] == pytest.approx(0.0, abs=1e-12)
+    y = (np.arange(ny) + 0.5) * H / ny
+    exact = us * (np.log(y * us / NU) / 0.41 + 5.0)
+    assert np.allclose(p["u"][:ny], exact, rtol=1e-12) and np.allclose(p["y_mean"][:ny], y, rtol=1e-12)
+    assert np.allclose(p["u_plus"][:ny], p["u_plus_log"][:ny], rtol=1e-12)
+    assert np.all(p["valid"][:ny] == 1)
+    assert s["log_region"]["bins"] == 2 and s["loglaw_rms"] < 1e-9  # y+ >= 30 and y <= 0.2 H
+    assert max(s["loglaw_rms_by_u_star"].values()) < 1e-8
+    assert np.allclose(p["u_rms"][:ny], 0.004) and np.allclose(p["v_rms"][:ny], 0.002)
+    assert np.allclose(p["w_rms"][:ny], 0.0) and np.allclose(p["uv"][:ny], 0.0, atol=1e-15)
+    U_b = exact.mean()
+    assert s["bulk_velocity"] == pytest.approx(U_b, rel=1e-12)
+    assert s["Re"] == pytest.approx(U_b * H / NU, rel=1e-12) and s["Fr"] == pytest.approx(U_b / math.sqrt(G * H))
+    assert s["steady"] and abs(s["drift"]) < 1e-12
+    # the total stress of a log law is nu du/dy, small: the extrapolation is not u* here, only finite
+    assert math.isfinite(s["u_star_stress"]) or math.isnan(s["u_star_stress"])
+    # a chosen window
+    res2 = channel.channel_statistics(snaps, geom, t_from=0.0, t_to=0.6)
+    assert res2["summary"]["window_snapshots"] == 2
+
+
+def test_bed_shear_from_the_momentum_balance_and_the_wall_gradient():
+    """A bulk velocity changing at A m/s^2: u*_bed^2 = H (g S - A); a linear profile: u*_wall = u*."""
+    us, H, A = 0.03, 0.2, -0.05
+    snaps = _synthetic(us, H, drift=A, times=tuple(0.25 * k for k in range(9)))
+    res = channel.channel_statistics(snaps, _geom(us, H, 16, 12, 8))
+    s = res["summary"]
+    assert s["dUb_dt"] == pytest.approx(A, rel=1e-9)
+    assert s["u_star_bed"] == pytest.approx(math.sqrt(H * (G * us**2 / (G * H) - A)), rel=1e-9)
+    assert not s["steady"] and s["drift"] == pytest.approx(A * 1.0 / s["bulk_velocity"], rel=1e-9)
+    # viscous sublayer everywhere: u = u*^2 y / nu, with a large viscosity so that y+ stays small
+    nu = 1e-3
+    snaps = _synthetic(us, H, profile=lambda y: us**2 * y / nu)
+    res = channel.channel_statistics(snaps, _geom(us, H, 16, 12, 8, nu=nu))
+    assert res["summary"]["u_star_wall"] == pytest.approx(us, rel=1e-12)
+    assert res["summary"]["first_bin_y_plus"] < 5
+
+
+def test_surface_elevation_ignores_droplets():
+    dx, L, W = 0.01, 0.16, 0.08
+    x = scene.lattice((0.0, 0.0, 0.0), (16, 10, 8), dx)
+    x = np.concatenate([x, [[0.05, 0.5, 0.05]]])  # a droplet far above the water
+    eta = channel.surface_elevation(x, dx, L, W)
+    assert eta.shape == (8, 4) and np.allclose(eta, 0.1)
+
+
+# ---------------------------------------------------------------- short coarse runs of the presets
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["open_channel_sub", "open_channel_super"])
+def test_preset_short_coarse_run(name):
+    """dx = H/5, 0.1 flow-through: stable, flowing downstream at about the target bulk velocity."""
+    cfg0 = config.resolve(name)
+    H = cfg0["scene"]["depth"]
+    cfg = config.resolve(name, overrides=[(["scene", "dx"], H / 5)])
+    sc = config.build_scene(cfg)
+    assert sc.n_fluid == 21 * 5 * 10
+    sim = Simulation(sc, config.build_params(cfg))
+    U, T = sc.info["bulk_velocity"], sc.info["length"] / sc.info["bulk_velocity"]
+    s0 = sim.snapshot()
+    x_sum = 0.0
+    t_prev, ub_prev = 0.0, float(s0.v[s0.kind == FLUID, 0].mean())
+    for k in range(1, 5):
+        sim.advance_to(0.025 * k * T)
+        s = sim.snapshot()
+        ub = float(s.v[s.kind == FLUID, 0].mean())
+        x_sum += 0.5 * (ub + ub_prev) * (sim.t - t_prev)
+        t_prev, ub_prev = sim.t, ub
+    f = s.kind == FLUID
+    v = s.v[f]
+    assert np.all(np.isfinite(s.x)) and np.all(np.isfinite(v))
+    assert 0.8 * U < v[:, 0].mean() < 1.2 * U  # downstream, the right order of magnitude
+    assert abs(v[:, 1].mean()) < 0.05 * U and abs(v[:, 2].mean()) < 0.05 * U
+    assert x_sum == pytest.approx(U * sim.t, rel=0.2)  # the fluid moved about U t downstream
+    assert np.abs(s.rho[f] / sc.rho0 - 1).max() < 0.05
+    eta = channel.surface_elevation(s.x[f], sc.dx, sc.info["length"], sc.info["width"])
+    assert abs(np.nanmean(eta) / sc.info["depth"] - 1) < 0.1
+
+
+@pytest.mark.slow
+def test_channel_stats_command_runs_and_writes(tmp_path):
+    """sph-app channel-stats RUN_DIR --run: a tiny run, then CSV, JSON, plots and the figure-7 images."""
+    from app.cli import main
+    out = tmp_path / "run"
+    rc = main(["channel-stats", str(out), "--run", "--preset", "open_channel_super", "--dx", str(0.0134 / 5),
+               "--t-end", "0.004", "--set", "time.snapshot_interval=0.001", "--set", "time.frame_interval=0.002",
+               "--quiet"])
+    assert rc == 0
+    st = out / "channel_stats"
+    for name in ("stats.json", "profile.csv", "series.csv", "profile_plus.png", "intensities.png", "surface.png",
+                 "figure7.png", "figure7_t0.png"):
+        assert (st / name).is_file(), name
+    s = json.loads((st / "stats.json").read_text())
+    assert s["window_snapshots"] == 3 and s["run"]["status"] == "completed"
+    assert 0.5 < s["bulk_velocity"] / 1.49 < 1.5 and s["Fr"] > 2 and s["n_fluid"] == 1050
+    # the same statistics from the finished folder, with a chosen window and u*
+    rc = main(["channel-stats", str(out), "--from", "0", "--ustar", "fit", "--no-images", "--quiet",
+               "--out", str(tmp_path / "again")])
+    assert rc == 0
+    s2 = json.loads((tmp_path / "again" / "stats.json").read_text())
+    assert s2["window_snapshots"] == 5 and s2["u_star_used"] == "fit"
+    assert main(["channel-stats", str(tmp_path / "missing"), "--quiet"]) == 2
