@@ -42,7 +42,7 @@ Quantities (stats.json, profile.csv, series.csv):
                droplets are ignored) + dx/2; its plane mean (the elevation) and the RMS of the
                columns about it (the roughness)
     quality    per snapshot: RMS of v (vertical), the largest |v|, the fluid particles below the bed
-               (y < 0, i.e. leaked into the wall layers); their worst over the window in stats.json;
+               (y < -dx/2, i.e. leaked into the wall layers); their worst over the window in stats.json;
                'clean' when no fluid is below the bed and every |v| < 3 U
     steady     |drift| <= 5 % over a window of at least one flow-through time L/U,
                drift = (dU_b/dt) (T1 - T0) / U_b (a statement about the bulk velocity only)
@@ -235,7 +235,7 @@ def channel_statistics(snaps: list[dict], geom: dict, t_from: float | None = Non
         ub.append(float(vf[:, 0].mean()))
         vrms.append(float(np.sqrt(np.mean((vf[:, 1] - vf[:, 1].mean()) ** 2))))
         vmax.append(float(np.linalg.norm(vf, axis=1).max()))
-        nbelow.append(int(np.count_nonzero(xf[:, 1] < 0.0)))
+        nbelow.append(int(np.count_nonzero(xf[:, 1] < -0.5 * dx)))  # below the first wall layer's centre
         eta = surface_elevation(xf, dx, L, W)
         ok = np.isfinite(eta)
         eta_m.append(float(eta[ok].mean()) if ok.any() else float("nan"))
@@ -594,7 +594,7 @@ def format_summary(s: dict) -> str:
     lines.append(f"surface: mean elevation {s['surface_elevation_over_H']:.4g} H, roughness "
                  f"{s['surface_roughness_over_H']:.3g} H")
     lines.append(f"quality: max |v| {s['max_speed_over_U']:.3g} U, at most {s['fluid_below_bed_max']} fluid particles "
-                 f"below the bed (y < 0) in the window -> {'clean' if s['clean'] else 'SUSPECT'}")
+                 f"inside the bed (y < -dx/2) in the window -> {'clean' if s['clean'] else 'SUSPECT'}")
     return "\n".join(lines)
 
 
