@@ -20,7 +20,8 @@ Quantities (stats.json, profile.csv, series.csv):
 
     U_b        bulk velocity: the mean u of all fluid particles, per snapshot, averaged over the window
     H          depth: the time- and plane-mean free-surface elevation (below)
-    Re, Fr     U_b H / nu and U_b / sqrt(g H) with the measured U_b and H (nu: water's, the physical Re)
+    Re, Fr     U_b H / nu and U_b / sqrt(g H) with the measured U_b and H (nu: water's, the physical Re);
+               also with H_m, the depth from the mass (below), which a loosened surface layer does not change
     u*_slope   sqrt(g H S), S the preset's slope (body force g S along x): the steady-state bed shear
     u*_bed     the bed shear the particles actually feel, from the momentum balance of the whole fluid:
                the walls are the only x-force besides g S on the periodic fluid, so
@@ -44,8 +45,10 @@ Quantities (stats.json, profile.csv, series.csv):
     quality    per snapshot: RMS of v (vertical), the largest |v|, the fluid particles below the bed
                (y < -dx/2, i.e. leaked into the wall layers); their worst over the window in stats.json;
                'clean' when no fluid is below the bed and every |v| < 3 U
-    steady     |drift| <= 5 % over a window of at least one flow-through time L/U,
-               drift = (dU_b/dt) (T1 - T0) / U_b (a statement about the bulk velocity only)
+    steady     statistically steady: over a window of at least one flow-through time L/U, the bulk velocity
+               drifts by at most 5 % (drift = (dU_b/dt) (T1 - T0) / U_b) and the fluctuation level by at
+               most 20 % (fluct_drift = (d v_rms/dt) (T1 - T0) / <v_rms>, least-squares slopes), so a flow
+               whose noise keeps growing while U_b holds is not called steady
 
 Plots: profile_plus.png (u+ against y+ with the log law, u/U against y/H at the start and over the
 window), intensities.png, surface.png (bulk velocity, elevation and roughness against time, the last
@@ -70,6 +73,7 @@ EXIT_OK, EXIT_CONFIG, EXIT_DIVERGED = 0, 2, 3
 KAPPA, LOG_B = 0.41, 5.0  # the log law of the issue (solver.scene.KAPPA, LOG_B)
 NEZU_NAKAGAWA = (2.30, 1.27, 1.63)  # u'/u*, v'/u*, w'/u* = D exp(-y/H) (Nezu & Nakagawa 1993)
 STEADY_DRIFT = 0.05  # bulk velocity drift over the window that still counts as steady
+STEADY_FLUCT_DRIFT = 0.20  # ... and v_rms (the vertical fluctuation level) drift that still counts as steady
 STEADY_MIN_WINDOW = 1.0  # ... over a window of at least this many flow-through times
 CLEAN_MAX_SPEED = 3.0  # a window is 'clean' with no fluid below the bed and every |v| below 3 U
 MIN_FILL = 0.5  # bins less full than this (of a lattice-full bin) are left out of the fits
@@ -288,6 +292,8 @@ def channel_statistics(snaps: list[dict], geom: dict, t_from: float | None = Non
     dUdt = _lsq_slope(wt, ub[win])
     span = float(wt[-1] - wt[0])
     drift = dUdt * span / U_b if U_b != 0 else float("nan")
+    vrms_mean = float(vrms[win].mean())
+    fluct_drift = _lsq_slope(wt, vrms[win]) * span / vrms_mean if vrms_mean > 0 else 0.0
     us_slope = math.sqrt(g * H * S)
     us_bed2 = H_mass * (g * S - dUdt)
     us_bed = math.sqrt(us_bed2) if us_bed2 > 0 else float("nan")
@@ -357,12 +363,14 @@ def channel_statistics(snaps: list[dict], geom: dict, t_from: float | None = Non
         "bulk_velocity": U_b, "bulk_velocity_target": geom["bulk_velocity_target"],
         "bulk_velocity_initial": float(ub[0]), "bulk_velocity_window_start": float(ub[win][0]),
         "bulk_velocity_window_end": float(ub[win][-1]),
-        "dUb_dt": dUdt, "drift": drift,
-        "steady": bool(abs(drift) <= STEADY_DRIFT and span >= STEADY_MIN_WINDOW * geom["flow_through_time"]),
+        "dUb_dt": dUdt, "drift": drift, "fluct_drift": fluct_drift,
+        "steady": bool(abs(drift) <= STEADY_DRIFT and abs(fluct_drift) <= STEADY_FLUCT_DRIFT
+                       and span >= STEADY_MIN_WINDOW * geom["flow_through_time"]),
         "depth": H, "depth_target": H0, "depth_from_mass": H_mass,
         "Re": U_b * H / nu, "Re_target": geom["bulk_velocity_target"] * H0 / nu,
         "Re_effective_viscosity": U_b * H / nu_m,
         "Fr": U_b / math.sqrt(g * H), "Fr_target": geom["bulk_velocity_target"] / math.sqrt(g * H0),
+        "Re_depth_from_mass": U_b * H_mass / nu, "Fr_depth_from_mass": U_b / math.sqrt(g * H_mass),
         "slope": S,
         "u_star_target": geom["u_star_target"], "u_star_slope": us_slope, "u_star_bed": us_bed,
         "u_star_stress": us_stress, "u_star_wall": us_wall, "u_star_fit": us_fit, "u_star_used": ustar,
@@ -578,10 +586,12 @@ def format_summary(s: dict) -> str:
         f"{s['t_last'] / s['flow_through_time']:.3g} L/U)",
         f"particles: {s['n_fluid']:,} fluid ({s['n_particles']:,} with walls), dx = H/{s['particles_per_depth']:.3g}",
         f"bulk velocity U_b = {s['bulk_velocity']:.4g} m/s (target {s['bulk_velocity_target']:.4g}, initial "
-        f"{s['bulk_velocity_initial']:.4g}); drift over the window {100 * s['drift']:+.2f} % -> "
-        f"{'steady' if s['steady'] else 'NOT steady'}",
+        f"{s['bulk_velocity_initial']:.4g}); drift over the window {100 * s['drift']:+.2f} %, of v_rms "
+        f"{100 * s['fluct_drift']:+.1f} % ({s['v_rms_window_start_end'][0]:.3g} -> "
+        f"{s['v_rms_window_start_end'][1]:.3g} m/s) -> {'steady' if s['steady'] else 'NOT steady'}",
         f"depth H = {s['depth']:.4g} m (target {s['depth_target']:.4g}); Re = {s['Re']:.4g} (target "
-        f"{s['Re_target']:.4g}), Fr = {s['Fr']:.4g} (target {s['Fr_target']:.4g})",
+        f"{s['Re_target']:.4g}), Fr = {s['Fr']:.4g} (target {s['Fr_target']:.4g}); with the depth from the mass "
+        f"{s['depth_from_mass']:.4g} m: Re = {s['Re_depth_from_mass']:.4g}, Fr = {s['Fr_depth_from_mass']:.4g}",
         f"u*: slope {s['u_star_slope']:.4g}, bed (momentum balance) {s['u_star_bed']:.4g}, total stress "
         f"{s['u_star_stress']:.4g}, near-bed gradient {s['u_star_wall']:.4g}, log-law fit {s['u_star_fit']:.4g} m/s "
         f"(friction law target {s['u_star_target']:.4g})",

@@ -118,9 +118,9 @@ def _geom(us, H, nx, ny, nz, nu=NU):
 
 
 def _synthetic(us, H, nx=16, ny=12, nz=8, times=(0.0, 0.5, 1.0, 1.5, 2.0), a=0.0, b=0.0, drift=0.0,
-               profile=None):
+               profile=None, b_rate=0.0):
     """Lattice particles with u = the log law at their height (or profile(y)), translated in x with time;
-    +-a on u (checkerboard in x) and +-b on v (checkerboard in z), zero-mean in every plane."""
+    +-a on u (checkerboard in x) and +-b (1 + b_rate t) on v (checkerboard in z), zero-mean in every plane."""
     dx = H / ny
     x0 = scene.lattice((0.0, 0.0, 0.0), (nx, ny, nz), dx)
     ix, iz = np.rint(x0[:, 0] / dx - 0.5).astype(int), np.rint(x0[:, 2] / dx - 0.5).astype(int)
@@ -132,7 +132,7 @@ def _synthetic(us, H, nx=16, ny=12, nz=8, times=(0.0, 0.5, 1.0, 1.5, 2.0), a=0.0
         x[:, 0] = np.mod(x[:, 0] + 7 * dx * t, nx * dx)  # carried downstream across the periodic face
         v = np.zeros_like(x)
         v[:, 0] = u + a * s_u + drift * t
-        v[:, 1] = b * s_v
+        v[:, 1] = b * (1.0 + b_rate * t) * s_v
         snaps.append({"t": t, "x": x, "v": v, "kind": np.zeros(len(x), np.int8), "nu_t": np.zeros(len(x))})
     return snaps
 
@@ -184,6 +184,18 @@ def test_bed_shear_from_the_momentum_balance_and_the_wall_gradient():
     res = channel.channel_statistics(snaps, _geom(us, H, 16, 12, 8, nu=nu))
     assert res["summary"]["u_star_wall"] == pytest.approx(us, rel=1e-12)
     assert res["summary"]["first_bin_y_plus"] < 5
+
+
+def test_growing_fluctuations_are_not_steady():
+    """U_b constant but v' growing 2 x over the window (1 .. 2 s): fluct_drift = slope * span / mean."""
+    us, H = 0.03, 0.2
+    snaps = _synthetic(us, H, b=0.002, b_rate=1.0)
+    s = channel.channel_statistics(snaps, _geom(us, H, 16, 12, 8))["summary"]
+    assert abs(s["drift"]) < 1e-12
+    # v_rms = 0.002 (1 + t) at t = 1, 1.5, 2: slope 0.002, mean 0.005, span 1 -> 0.4
+    assert s["fluct_drift"] == pytest.approx(0.4, rel=1e-6) and not s["steady"]
+    s = channel.channel_statistics(_synthetic(us, H, b=0.002, b_rate=0.1), _geom(us, H, 16, 12, 8))["summary"]
+    assert s["fluct_drift"] == pytest.approx(0.0002 / 0.00230, rel=1e-6) and s["steady"]
 
 
 def test_surface_elevation_ignores_droplets():
