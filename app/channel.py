@@ -523,9 +523,9 @@ def _plots(res, geom, out: Path) -> list[str]:
     b1r = b1.twinx()
     b1r.plot(ft, se["v_rms"] / s["u_star_target"], "-", color="tab:orange")
     b1r.set_ylabel("RMS v / u*_target", color="tab:orange")
-    b1.set_title(f"bulk velocity (window shaded): drift {100 * s['drift']:.2g} % over the window, "
-                 f"{'steady' if s['steady'] else 'NOT steady'} (|drift| <= {100 * STEADY_DRIFT:g} % over "
-                 f">= {STEADY_MIN_WINDOW:g} L/U)", fontsize=9)
+    b1.set_title(f"U_b and v' (window shaded): drift {100 * s['drift']:+.2g} % and {100 * s['fluct_drift']:+.2g} %, "
+                 f"{'steady' if s['steady'] else 'NOT steady'}\n(steady: |drift| <= {100 * STEADY_DRIFT:g} %, "
+                 f"v' drift <= {100 * STEADY_FLUCT_DRIFT:g} % over >= {STEADY_MIN_WINDOW:g} L/U)", fontsize=9)
     b2.plot(ft, se["surface_mean"] / s["depth_target"], "-", color="tab:blue", label="mean elevation / H")
     b2r = b2.twinx()
     b2r.plot(ft, se["surface_rms"] / s["depth_target"], "-", color="tab:red", label="roughness (RMS) / H")

@@ -1,10 +1,19 @@
 """Tank at rest (physics.md 5.1) with Adami walls: hydrostatic pressure, no leak, no growing motion.
 
-dx = 8 mm (2,628 fluid particles, 36 layers) keeps each 1 s run to seconds. Measured at this dx:
-sph (100 x) RMS speed 1.4 % of sqrt(gH) at 0.5 s falling to 1.0 % at 1 s; xsph (100 x) 1.1 % around
-0.5 s and 1.4 % around 1 s; present (1 x water) 1.7 % at 0.5 s rising to 2.1 % at 1 s (the square
-lattice rearranges into a denser packing and water's viscosity barely damps it; physics.md 5.1 reports
-2.3 % for its prototype). So sph is held to decay, xsph and present to bounded motion.
+dx = 8 mm (2,628 fluid particles, 36 layers) keeps each 1 s run to seconds. Measured at this dx (RMS
+speed / sqrt(gH), every 0.05 s to 2 s): the square lattice holds (0.1 %) until t = 0.3 s, then
+rearranges into a denser packing in a burst that peaks at 0.65 s. After that,
+- sph (100 x) decays: 1.5 % at 0.5 s, 1.0 % at 1 s, 0.46 % at 2 s;
+- xsph (100 x) also decays, but later: 1.3 % at 0.5 s, 1.4 % at 1 s, 0.64 % at 2 s;
+- present (1 x water) keeps growing, 1.7 % at 0.5 s, 2.0 % at 1 s and 2.8 % at 2 s (physics.md 5.1 reports
+  2.3 % for its prototype). The same happens for sph at 1 x and for present without -v div v or with C_S = 0;
+  at 100 x it decays like sph. So it is the viscosity, not the extra terms.
+The energy budget of sph at 1 x shows where the growth comes from: kinetic energy rises from 0.16 mJ
+(0.2 s) to 175 mJ (2 s) while the potential energy falls by 189 mJ, and kinetic + potential + Tait
+internal energy stays within +-60 mJ of its 238 J. It is the lattice's potential energy released,
+which water's viscosity barely damps, not energy the scheme creates.
+So sph is held to decay, xsph and present to bounded motion (the issue's no-growth rule is not met by
+these two at 1 s).
 """
 import numpy as np
 import pytest
