@@ -402,6 +402,15 @@ def channel_statistics(snaps: list[dict], geom: dict, t_from: float | None = Non
 
 # ---------------------------------------------------------------- output
 
+def _save(fig, out: Path, name: str) -> str:
+    """Lay out, write at 110 dpi and close a matplotlib figure; returns its file name."""
+    import matplotlib.pyplot as plt
+    fig.tight_layout()
+    fig.savefig(out / name, dpi=110)
+    plt.close(fig)
+    return name
+
+
 def _csv(columns, data) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -487,10 +496,7 @@ def _plots(res, geom, out: Path) -> list[str]:
     a2.legend(fontsize=8)
     a2.grid(True, alpha=0.3)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(out / "profile_plus.png", dpi=110)
-    plt.close(fig)
-    files.append("profile_plus.png")
+    files.append(_save(fig, out, "profile_plus.png"))
 
     # intensities
     fig, ax = plt.subplots(figsize=(6.4, 4.6))
@@ -505,10 +511,7 @@ def _plots(res, geom, out: Path) -> list[str]:
     ax.set_title(title, fontsize=8)
     ax.legend(fontsize=7)
     ax.grid(True, alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out / "intensities.png", dpi=110)
-    plt.close(fig)
-    files.append("intensities.png")
+    files.append(_save(fig, out, "intensities.png"))
 
     # bulk velocity, surface elevation and roughness against time; the last surface
     fig, (b1, b2, b3) = plt.subplots(3, 1, figsize=(8, 8.5))
@@ -543,10 +546,7 @@ def _plots(res, geom, out: Path) -> list[str]:
                  f"window roughness {s['surface_roughness_over_H']:.3g} H", fontsize=9)
     b3.legend(fontsize=8)
     fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
-    fig.savefig(out / "surface.png", dpi=110)
-    plt.close(fig)
-    files.append("surface.png")
+    files.append(_save(fig, out, "surface.png"))
     return files
 
 
