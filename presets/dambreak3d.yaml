@@ -17,6 +17,7 @@ physics:
   visc_mult: null        # null: the method's default (sph, xsph: 100; present: 1)
   xsph_eps: 0.5          # XSPH epsilon (Monaghan 1994)
   div_v_term: true       # the present method's -v (div v) term (paper eq. 13)
+  delta_sph: 0.0          # delta-SPH density diffusion (physics.md 4.2): 0 = off, 0.1 usual
   c0: null               # null: 10 max(U_max, sqrt(g H)), U_max = sqrt(2 g H0) (physics.md 3.2)
   g: 9.81
   rho0: 1000.0

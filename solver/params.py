@@ -33,6 +33,7 @@ class Params:
     delta:       Smagorinsky filter width: 'h' (default) or 'dx'
     xsph_eps:    XSPH epsilon (used by 'xsph')
     div_v_term:  the present method's -v (div v) term of eq. 13 (on by default)
+    delta_sph:   delta-SPH density diffusion coefficient delta (physics.md 4.2; 0 = off, 0.1 is usual), any method
     dt_fixed:    a fixed time step in s instead of the adaptive one (None = adaptive)
     cfl:         factor on the acoustic time-step limit (physics.md 3.7: 0.25)
     """
@@ -43,6 +44,7 @@ class Params:
     delta: str = "h"
     xsph_eps: float = XSPH_EPS
     div_v_term: bool = True
+    delta_sph: float = 0.0
     dt_fixed: float | None = None
     cfl: float = CFL_ACOUSTIC
 
@@ -60,6 +62,7 @@ class Params:
         _number("xsph_eps", self.xsph_eps, lo=0.0, hi=1.0)
         if not isinstance(self.div_v_term, bool):
             raise ConfigError("div_v_term", self.div_v_term, "true or false")
+        _number("delta_sph", self.delta_sph, lo=0.0, hi=1.0)
         if self.dt_fixed is not None:
             _number("dt_fixed", self.dt_fixed, lo=0.0, lo_open=True)
         _number("cfl", self.cfl, lo=0.0, lo_open=True, hi=1.0)

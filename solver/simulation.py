@@ -155,6 +155,7 @@ class Simulation:
             use_sps=use_sps,
             div_v=1 if (p.method == "present" and p.div_v_term) else 0,
             eps_xsph=p.xsph_eps if p.method == "xsph" else 0.0,
+            delta_coeff=2.0 * p.delta_sph * self.h * self.c0,
         )
 
     # ------------------------------------------------------------ loading
@@ -185,7 +186,7 @@ class Simulation:
             # grad v of the initial state: one _update with dt = 0 (computes it, moves nothing)
             c = self._coefficients()
             self._prepass(c["cs_delta2"], c["use_sps"])
-            self._update(0.0, 0.0)
+            self._update(0.0, 0.0, 0.0)
             self._sort()
 
     @ti.kernel
@@ -340,8 +341,12 @@ class Simulation:
             ti.atomic_max(self.stats[NU_MAX], self.nu_t[a])
 
     @ti.kernel
-    def _update(self, dt: float, eps_xsph: float):
-        """v^{n+1}, rho^{n+1} with the new velocity, grad v, XSPH and r^{n+1} (physics.md 3.3, 3.5, 3.7)."""
+    def _update(self, dt: float, eps_xsph: float, delta_coeff: float):
+        """v^{n+1}, rho^{n+1} with the new velocity (+ delta-SPH diffusion), grad v, XSPH and r^{n+1}
+        (physics.md 3.3, 3.5, 3.7, 4.2)."""
+        eta2 = ti.static(ETA2 * self.h * self.h)
+        # rho0 g / c0^2: the hydrostatic density gradient that delta-SPH must not diffuse (Fourtakas et al. 2019)
+        rho_h_grad = ti.static([self.rho0 * g / (self.c0 * self.c0) for g in self.body])
         support2 = ti.static((K.SUPPORT * self.h) ** 2)  # compile-time constants (see _forces)
         tiny2 = ti.static(1e-12 * self.h * self.h)
         inv_h = ti.static(1.0 / self.h)
@@ -350,7 +355,7 @@ class Simulation:
         for i in range(self.nf):  # the kick v^{n+1} = v^n + dt a^n, once per particle
             self.v_n[i] = self.v[i] + dt * self.acc[i]
         for a in range(self.nf):
-            dt_, eps = dt, eps_xsph  # loop-local copies of the arguments (see _forces)
+            dt_, eps, dc = dt, eps_xsph, delta_coeff  # loop-local copies of the arguments (see _forces)
             xa, rho_a = self.x[a], self.rho[a]
             va1 = self.v_n[a]
             D = 0.0
@@ -374,11 +379,16 @@ class Simulation:
                                 G += terms.velocity_gradient(m_b * self.inv_rho[b], va1 - vb1, gW)
                                 if eps != 0.0:
                                     xs += terms.xsph(m_b, rho_a, self.rho[b], vb1 - va1, K.w(q, self.w_norm))
+                                if dc != 0.0:  # fluid-fluid pairs only (as DualSPHysics)
+                                    D += terms.density_diffusion(m_b * self.inv_rho[b], rho_a - self.rho[b],
+                                                                 ti.Vector(rho_h_grad).dot(r_ab), r_ab, r2, eta2,
+                                                                 gW, dc)
                             else:
                                 D += terms.continuity(m_b, va1 - self.v[b], gW)  # the wall's own velocity
                                 if self.kind[b] == WALL:  # no-slip: ghost velocity; slip: zero gradient
                                     G += terms.velocity_gradient(m_b * self.inv_rho[b], va1 - self.v_ghost[b], gW)
             rho1 = rho_a + dt_ * D
+            self.drho[a] = D  # the density rate applied (overwrites _forces' kinematic one)
             x1 = self.fgrid.wrap(xa + dt_ * (va1 + eps * xs))
             self.x_n[a], self.rho_n[a], self.grad_v_n[a] = x1, rho1, G
             self.m_n[a], self.kind_n[a], self.pid_n[a] = self.m[a], self.kind[a], self.pid[a]
@@ -415,7 +425,7 @@ class Simulation:
         dt = self.params.dt_fixed if self.params.dt_fixed is not None else dt_cfl
         if dt_max is not None:
             dt = min(dt, dt_max)
-        self._timed("update", self._update, dt, c["eps_xsph"])
+        self._timed("update", self._update, dt, c["eps_xsph"], c["delta_coeff"])
         self._check(dt)
         self._timed("sort", self._sort)
         self.t += dt
@@ -497,12 +507,23 @@ class Simulation:
         self._forces(c["nu_m"], c["use_sps"], c["div_v"])
         return self._by_id(self.acc)
 
+    def density_rate(self) -> np.ndarray:
+        """drho/dt of the density update (continuity with the current v, plus delta-SPH), by id, fluid only."""
+        c = self._coefficients()
+        self._prepass(c["cs_delta2"], c["use_sps"])
+        self.acc.fill(0.0)
+        self._update(0.0, 0.0, c["delta_coeff"])  # dt = 0: v^{n+1} = v^n, nothing moves
+        d, pid = self.drho.to_numpy()[: self.nf], self.pid.to_numpy()[: self.nf]
+        out = np.zeros(self.n, d.dtype)
+        out[pid] = d
+        return out
+
     def fresh_velocity_gradient(self) -> np.ndarray:
         """grad v computed now from the current state (by id), for comparison with the stored, reused one."""
         c = self._coefficients()
         self._prepass(c["cs_delta2"], c["use_sps"])
         self.acc.fill(0.0)
-        self._update(0.0, 0.0)  # dt = 0: writes grad v of the current state into grad_v_n, moves nothing
+        self._update(0.0, 0.0, 0.0)  # dt = 0: writes grad v of the current state into grad_v_n, moves nothing
         g, pid = self.grad_v_n.to_numpy()[: self.nf], self.pid_n.to_numpy()[: self.nf]
         out = np.zeros((self.n, self.dim, self.dim), g.dtype)
         out[pid] = g

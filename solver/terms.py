@@ -33,6 +33,14 @@ def sps_stress(m_b, Ta_over_rho2, Tb_over_rho2, gW):
 
 
 @ti.func
+def density_diffusion(V_b, drho_ab, rho_h_ab, r_ab, r2, eta2, gW, coeff):
+    """drho_a/dt += 2 delta h c0 V_b [(rho_a - rho_b) - rho_ab^H] (r_ab . gW) / (r^2 + 0.01 h^2),
+    rho_ab^H = rho0 g . r_ab / c0^2, coeff = 2 delta h c0   (delta-SPH of Molteni & Colagrossi 2009 with the
+    hydrostatic correction of Fourtakas et al. 2019, linearised; physics.md 4.2). Diffusive: r_ab . gW < 0."""
+    return coeff * V_b * (drho_ab - rho_h_ab) * r_ab.dot(gW) / (r2 + eta2)
+
+
+@ti.func
 def velocity_gradient(V_b, v_ab, gW):
     """(grad v)_a^{ij} += -V_b v_ab^i (grad_a W_ab)^j   (physics.md 3.5)"""
     return -V_b * v_ab.outer_product(gW)

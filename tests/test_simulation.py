@@ -190,3 +190,39 @@ def test_bad_parameters_are_rejected_by_name():
     with pytest.raises(ConfigError, match="periodic"):
         sc = scene.periodic_box((4, 10), dx=0.01)
         Simulation(sc, Params())
+
+
+def test_delta_sph_diffuses_a_density_wave_at_delta_h_c0_k2():
+    """physics.md 4.2: the Molteni-Colagrossi term tends to delta h c0 lap(rho), so a wave rho' = A sin(k x)
+    at rest gets drho/dt = -delta h c0 k^2 rho'; with delta = 0 the rate is zero."""
+    n, dx, A, delta = 40, 0.01, 1.0, 0.1
+    sc = scene.periodic_box((n, 8), dx=dx)
+    k = 2 * np.pi / (n * dx)
+    wave = A * np.sin(k * sc.x[:, 0])
+    sc.rho = sc.rho + wave
+    sim = Simulation(sc, Params(method="sph", delta_sph=delta))
+    expected = -delta * sc.h * sc.c0 * k**2 * wave
+    rate = sim.density_rate()
+    assert np.abs(rate - expected).max() < 0.03 * np.abs(expected).max()
+    sim.params.delta_sph = 0.0  # a live parameter: off at the next evaluation
+    assert np.abs(sim.density_rate()).max() < 1e-6 * np.abs(expected).max()
+
+
+def test_delta_sph_leaves_the_hydrostatic_density_alone():
+    """physics.md 4.2 with Fourtakas et al. (2019)'s correction: the density of hydrostatic equilibrium,
+    rho = rho0 + rho0 g.(r - r_s)/c0^2, is not diffused, even in the truncated kernel at the free surface.
+    The same profile without gravity is diffused there (the correction is what cancels it)."""
+    nx, ny, dx, g, c0 = 12, 16, 0.01, 9.81, 10.0
+
+    def column(gravity):
+        x = lattice((0.0, 0.0), (nx, ny), dx)
+        rho = 1000.0 + 1000.0 * g * (ny * dx - x[:, 1]) / c0**2
+        return Scene(name="column", dim=2, dx=dx, h=1.3 * dx, x=x, v=np.zeros_like(x), rho=rho,
+                     kind=np.zeros(len(x), np.int8), box_lo=(0.0, -0.1), box_hi=(nx * dx, ny * dx + 0.1),
+                     periodic=(True, False), body_force=(0.0, -g if gravity else 0.0), c0=c0)
+
+    scale = 2 * 0.1 * 1.3 * dx * c0 * 1000.0 * g / c0**2 / dx  # coeff x the density step per spacing / dx
+    with_g = Simulation(column(True), Params(method="sph", delta_sph=0.1)).density_rate()
+    without_g = Simulation(column(False), Params(method="sph", delta_sph=0.1)).density_rate()
+    assert np.abs(with_g).max() < 1e-3 * scale
+    assert np.abs(without_g).max() > 0.1 * scale
