@@ -14,6 +14,9 @@ internal energy stays within +-60 mJ of its 238 J. It is the lattice's potential
 which water's viscosity barely damps, not energy the scheme creates.
 So sph is held to decay, xsph and present to bounded motion (the issue's no-growth rule is not met by
 these two at 1 s).
+With delta-SPH at 0.1 (physics.md 4.2, an option) the burst still comes, but it is damped:
+- present: 1.7 % at 0.5 s, 0.98 % at 1 s, 0.79 % at 2 s, so it meets the no-growth rule;
+- xsph: 0.92 % at 0.5 s, 1.26 % at 1 s, 0.46 % at 2 s: its burst comes later (0.7 s), so it still does not.
 """
 import numpy as np
 import pytest
@@ -24,9 +27,9 @@ DX = 0.008
 G = 9.81
 
 
-def run_tank(method, visc_mult=None, t_end=1.0, sample=0.01):
+def run_tank(method, visc_mult=None, t_end=1.0, sample=0.01, delta_sph=0.0):
     sc = scene.tank_at_rest(DX)
-    sim = Simulation(sc, Params(method=method, visc_mult=visc_mult))
+    sim = Simulation(sc, Params(method=method, visc_mult=visc_mult, delta_sph=delta_sph))
     H, L = sc.info["depth"], sc.info["tank_length"]
     rows, worst = [], {"y_min": np.inf, "x_min": np.inf, "x_max": -np.inf}
     for k in range(1, int(round(t_end / sample)) + 1):
@@ -59,6 +62,15 @@ def test_tank_at_rest_holds(method):
         assert at_one <= at_half
     if method == "sph":
         assert at_one < 0.02 * c
+
+
+def test_delta_sph_stops_the_present_tank_from_growing():
+    """With delta-SPH at 0.1 (physics.md 4.2) present at water's viscosity meets the no-growth rule."""
+    rows, worst, H, L = run_tank("present", delta_sph=0.1)
+    t, p_bottom, rms = rows.T
+    assert abs(p_bottom[t >= 0.5 - 1e-9].mean() / (1000.0 * G * (H - DX / 2)) - 1) < 0.02
+    assert worst["y_min"] > 0 and worst["x_min"] > 0 and worst["x_max"] < L
+    assert rms[t > 0.945].mean() <= rms[(t > 0.445) & (t < 0.505)].mean()
 
 
 def test_ordered_integrator_keeps_an_inviscid_tank():
