@@ -36,7 +36,7 @@ import numpy as np
 from solver.errors import ConfigError
 
 METHODS = ("sph", "xsph", "present")
-SPEED_COLUMNS = ["dim", "method", "n_fluid", "n_total", "steps", "wall_s", "particle_steps_per_s",
+SPEED_COLUMNS = ["dim", "method", "integrator", "n_fluid", "n_total", "steps", "wall_s", "particle_steps_per_s",
                  "wall_s_per_sim_s", "developed", "threads"]
 ACCURACY_COLUMNS = ["method", "dx", "n_fluid", "status", "t_end", "wall_s", "steps", "rms_Z", "shift_T",
                     "rms_Z_shifted", "rms_H"]
@@ -149,9 +149,9 @@ def _scene_3d(n_target: int):
     return scene.dam_break(float(dx), dim=3, width_particles=across, across="periodic")
 
 
-def _measure(sc, method, steps, warmup, developed, threads, profile=False) -> dict:
+def _measure(sc, method, steps, warmup, developed, threads, profile=False, integrator="symplectic") -> dict:
     from solver import Params, Simulation
-    sim = Simulation(sc, Params(method=method))
+    sim = Simulation(sc, Params(method=method, integrator=integrator))
     sim.profile = profile
     t0 = time.perf_counter()
     sim.step()
@@ -165,7 +165,7 @@ def _measure(sc, method, steps, warmup, developed, threads, profile=False) -> di
     for _ in range(steps):
         sim.step()
     wall = time.perf_counter() - t0
-    return {"dim": sc.dim, "method": method, "n_fluid": sc.n_fluid, "n_total": sc.n, "steps": steps,
+    return {"dim": sc.dim, "method": method, "integrator": integrator, "n_fluid": sc.n_fluid, "n_total": sc.n, "steps": steps,
             "wall_s": wall, "particle_steps_per_s": sc.n_fluid * steps / wall,
             "wall_s_per_sim_s": wall / (sim.t - ts), "first_step_s": first, "developed": developed,
             "threads": threads, "phase_ms": {k: 1e3 * v / steps for k, v in sim.phase_time.items()}}
@@ -203,41 +203,44 @@ def compile_times() -> dict:
     return res
 
 
-def bench_speed(out: Path, quick: bool, methods, threads, fresh: bool, quiet: bool) -> dict:
+def bench_speed(out: Path, quick: bool, methods, threads, fresh: bool, quiet: bool, integrator="symplectic",
+                dims=(2, 3)) -> dict:
     from solver import backend
     backend.use("cpu", "f32", threads)
     cells = Cells(out, fresh)
     cache = out / "cells"
     rows = []
-    levels = [0] if quick else [0, 1, 2, 3]
+    levels = [] if 2 not in dims else [0] if quick else [0, 1, 2, 3]
+    tag = "" if integrator == "symplectic" else f"_{integrator}"  # symplectic cells keep their old names
     steps2d = {0: 200, 1: 100, 2: 40, 3: 12}
     if quick:  # the column at rest at the paper's dx: no 0.4 s development
         from solver import scene
         scenes2d = [scene.dam_break(0.0073)]
     else:
         scenes2d = _developed_2d(levels, cache)
-    sizes3d = [] if quick else [10_000, 40_000, 150_000]
+    sizes3d = [] if quick or 3 not in dims else [10_000, 40_000, 150_000]
     for sc, lev in zip(scenes2d, levels):
         for m in methods:
-            name = f"speed_2d_{sc.n_fluid}_{m}_t{threads}"
+            name = f"speed_2d_{sc.n_fluid}_{m}_t{threads}{tag}"
             rec = cells.get(name) or cells.put(name, _measure(sc, m, 20 if quick else steps2d[lev], 0,
-                                                               not quick, threads))
+                                                               not quick, threads, integrator=integrator))
             rows.append(rec)
-            _say(quiet, f"speed 2D {m:8s} N = {rec['n_fluid']:7d}: {rec['particle_steps_per_s'] / 1e6:.2f} M/s")
+            _say(quiet, f"speed 2D {m:8s} {integrator} N = {rec['n_fluid']:7d}: {rec['particle_steps_per_s'] / 1e6:.2f} M/s")
     for n3 in sizes3d:
         sc = _scene_3d(n3)
         for m in methods:
-            name = f"speed_3d_{sc.n_fluid}_{m}_t{threads}"
+            name = f"speed_3d_{sc.n_fluid}_{m}_t{threads}{tag}"
             steps = max(5, int(4e6 / sc.n_fluid))
-            rec = cells.get(name) or cells.put(name, _measure(sc, m, steps, 20, False, threads))
+            rec = cells.get(name) or cells.put(name, _measure(sc, m, steps, 20, False, threads,
+                                                               integrator=integrator))
             rows.append(rec)
-            _say(quiet, f"speed 3D {m:8s} N = {rec['n_fluid']:7d}: {rec['particle_steps_per_s'] / 1e6:.2f} M/s")
+            _say(quiet, f"speed 3D {m:8s} {integrator} N = {rec['n_fluid']:7d}: {rec['particle_steps_per_s'] / 1e6:.2f} M/s")
     # cost per phase at one size, rendering included
-    sc = scenes2d[min(1, len(scenes2d) - 1)]
-    name = f"phases_2d_{sc.n_fluid}_t{threads}"
+    sc = scenes2d[min(1, len(scenes2d) - 1)] if scenes2d else _developed_2d([1], cache)[0]
+    name = f"phases_2d_{sc.n_fluid}_t{threads}{tag}"
     phases = cells.get(name)
     if phases is None:
-        rec = _measure(sc, "present", 10 if quick else 60, 0, True, threads, profile=True)
+        rec = _measure(sc, "present", 10 if quick else 60, 0, True, threads, profile=True, integrator=integrator)
         phases = dict(rec["phase_ms"])
         phases["render"] = 1e3 * _render_time(sc)
         phases["n_fluid"] = sc.n_fluid
@@ -246,13 +249,13 @@ def bench_speed(out: Path, quick: bool, methods, threads, fresh: bool, quiet: bo
     if comp is None and not quick:
         comp = cells.put("compile", compile_times())
     # the CSV holds every stored speed cell of the folder (all thread counts); the chart this run's
-    all_rows = [json.loads(p.read_text()) for p in sorted(cache.glob("speed_*.json"))]
-    write_csv(out / "speed.csv", sorted(all_rows, key=lambda r: (r["threads"] or 0, r["dim"], r["method"],
-                                                                 r["n_fluid"])), SPEED_COLUMNS)
+    all_rows = [{"integrator": "symplectic", **json.loads(p.read_text())} for p in sorted(cache.glob("speed_*.json"))]
+    write_csv(out / "speed.csv", sorted(all_rows, key=lambda r: (r["threads"] or 0, r["integrator"], r["dim"],
+                                                                 r["method"], r["n_fluid"])), SPEED_COLUMNS)
     summary = {"machine": _machine(threads), "rows": rows, "phases_ms_per_step": phases, "compile": comp}
-    (out / (f"speed_{threads or 'all'}threads.json" if not quick else "speed.json")).write_text(
-        json.dumps(summary, indent=2, default=float) + "\n")
-    _plot_speed(out / f"speed_{threads or 'all'}threads.png" if not quick else out / "speed.png", rows, phases)
+    stem = f"speed_{threads or 'all'}threads{tag}" if not quick else f"speed{tag}"
+    (out / f"{stem}.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+    _plot_speed(out / f"{stem}.png", rows, phases)
     return summary
 
 
@@ -440,6 +443,9 @@ def main_bench(argv=None) -> int:
     p.add_argument("--visc", default="1,3,10,30,100", help="viscosity multipliers (stability)")
     p.add_argument("--t-end", type=float, default=None)
     p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--integrator", default="symplectic", choices=("symplectic", "verlet"),
+                   help="speed: the time integration of physics.md 3.7 (default symplectic)")
+    p.add_argument("--dims", default="2,3", help="speed: the dimensions to sweep, 2, 3 or 2,3")
     p.add_argument("--quiet", action="store_true")
     a = p.parse_args(argv)
     try:
@@ -452,6 +458,9 @@ def main_bench(argv=None) -> int:
             raise ConfigError("--visc", a.visc, "comma-separated multipliers > 0")
         if a.dx is not None and any(d <= 0 for d in a.dx):
             raise ConfigError("--dx", a.dx, "spacings > 0 in metres")
+        dims = _csv_list("--dims", a.dims, int, "2, 3 or 2,3")
+        if not dims or any(d not in (2, 3) for d in dims):
+            raise ConfigError("--dims", a.dims, "2, 3 or 2,3")
         if a.threads is not None and a.threads < 1:
             raise ConfigError("--threads", a.threads, "a thread count >= 1")
         out = Path(a.out or ("bench_quick" if a.quick else "docs/benchmarks"))
@@ -459,7 +468,7 @@ def main_bench(argv=None) -> int:
         from solver import backend
         backend.use("cpu", "f32", a.threads)
         if a.which == "speed":
-            bench_speed(out, a.quick, methods, a.threads, a.fresh, a.quiet)
+            bench_speed(out, a.quick, methods, a.threads, a.fresh, a.quiet, a.integrator, tuple(dims))
         elif a.which == "accuracy":
             dxs = a.dx or ([0.0146] if a.quick else [0.0073, 0.005, 0.00365, 0.0025])
             bench_accuracy(out, a.quick, methods, dxs, a.t_end or (0.1 if a.quick else 0.3), a.fresh, a.quiet)

@@ -18,7 +18,7 @@ import yaml
 
 from solver import scene as scenes
 from solver.errors import ConfigError
-from solver.params import METHODS, Params
+from solver.params import INTEGRATORS, METHODS, Params
 
 
 @dataclass(frozen=True)
@@ -81,6 +81,8 @@ SCHEMA = {
                          _pos, nullable=True),
         "xsph_eps": Key(float, 0.5, "a number from 0 to 1", lambda v: 0 <= v <= 1),
         "div_v_term": Key(bool, True, "true or false"),
+        "integrator": Key(str, "symplectic", "'symplectic' or 'verlet' (physics.md 3.7)",
+                          _choice(*INTEGRATORS)),
         "delta_sph": Key(float, 0.0, "a delta-SPH coefficient from 0 (off) to 1 (physics.md 4.2; 0.1 is usual)",
                          lambda v: 0 <= v <= 1),
         "c0": Key(float, None, "a speed of sound > 0 in m/s, or null for 10 max(U_max, sqrt(g H))", _pos,
@@ -305,7 +307,7 @@ def build_scene(cfg: dict) -> scenes.Scene:
 def build_params(cfg: dict) -> Params:
     ph = cfg["physics"]
     return Params(method=ph["method"], cs=ph["cs"], visc_mult=ph["visc_mult"], delta=ph["delta"],
-                  xsph_eps=ph["xsph_eps"], div_v_term=ph["div_v_term"], delta_sph=ph["delta_sph"], dt_fixed=ph["dt_fixed"], cfl=ph["cfl"])
+                  xsph_eps=ph["xsph_eps"], div_v_term=ph["div_v_term"], delta_sph=ph["delta_sph"], integrator=ph["integrator"], dt_fixed=ph["dt_fixed"], cfl=ph["cfl"])
 
 
 def dump(cfg: dict) -> str:

@@ -18,6 +18,7 @@ physics:
   xsph_eps: 0.5          # XSPH epsilon (Monaghan 1994)
   div_v_term: true       # the present method's -v (div v) term (paper eq. 13)
   delta_sph: 0.0          # delta-SPH density diffusion (physics.md 4.2): 0 = off, 0.1 usual
+  integrator: symplectic   # physics.md 3.7: symplectic (two pair passes) or verlet (one)
   c0: null               # null: 10 max(U_max, sqrt(g H)), U_max = sqrt(2 g H0) (physics.md 3.2)
   g: 9.81
   rho0: 1000.0

@@ -8,6 +8,17 @@ sees the new velocity (the ordering with both from step n is unstable):
     r^{n+1}   = r^n + dt (v^{n+1} + XSPH correction)
 
 The kernels that carry it out are Simulation._forces and Simulation._update.
+
+The one-pass alternative of physics.md 3.7 (DualSPHysics' Verlet, Crespo et al. 2015):
+_forces also delivers D^n (with v^n), grad v and the XSPH correction, and a
+per-particle kernel advances
+
+    v^{n+1}   = v^{n-1} + 2 dt a^n          rho^{n+1} = rho^{n-1} + 2 dt D^n
+    r^{n+1}   = r^n + dt (v^n + XSPH) + dt^2 a^n / 2
+
+with the Euler step v^{n+1} = v^n + dt a^n, rho^{n+1} = rho^n + dt D^n every
+VERLET_EULER_EVERY steps (and at the first step, or after a switch) to keep the
+two interleaved solutions together.
 """
 from __future__ import annotations
 
@@ -16,6 +27,7 @@ import math
 from .params import CFL_FORCE, CFL_VISCOUS
 
 RHO_ERROR_LIMIT = 0.5  # |rho/rho0 - 1| beyond this is a divergence (issue 2)
+VERLET_EULER_EVERY = 40  # Crespo et al. (2015), DualSPHysics' default
 DT_COLLAPSE = 1e-3  # dt below this fraction of its initial value is a divergence
 
 

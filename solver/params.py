@@ -10,6 +10,7 @@ from dataclasses import dataclass, fields
 from .errors import ConfigError
 
 METHODS = ("sph", "xsph", "present")
+INTEGRATORS = ("symplectic", "verlet")  # physics.md 3.7
 
 # physics.md section 2: default viscosity multiplier per method
 # (Monaghan 1994 WCSPH and XSPH need 100 x water in the paper; present runs with water's).
@@ -33,6 +34,8 @@ class Params:
     delta:       Smagorinsky filter width: 'h' (default) or 'dx'
     xsph_eps:    XSPH epsilon (used by 'xsph')
     div_v_term:  the present method's -v (div v) term of eq. 13 (on by default)
+    integrator:  'symplectic' (physics.md 3.7: two pair passes a step) or 'verlet' (DualSPHysics' one-pass
+                 Verlet of 3.7, an Euler step every VERLET_EULER_EVERY steps)
     delta_sph:   delta-SPH density diffusion coefficient delta (physics.md 4.2; 0 = off, 0.1 is usual), any method
     dt_fixed:    a fixed time step in s instead of the adaptive one (None = adaptive)
     cfl:         factor on the acoustic time-step limit (physics.md 3.7: 0.25)
@@ -45,6 +48,7 @@ class Params:
     xsph_eps: float = XSPH_EPS
     div_v_term: bool = True
     delta_sph: float = 0.0
+    integrator: str = "symplectic"
     dt_fixed: float | None = None
     cfl: float = CFL_ACOUSTIC
 
@@ -62,6 +66,8 @@ class Params:
         _number("xsph_eps", self.xsph_eps, lo=0.0, hi=1.0)
         if not isinstance(self.div_v_term, bool):
             raise ConfigError("div_v_term", self.div_v_term, "true or false")
+        if self.integrator not in INTEGRATORS:
+            raise ConfigError("integrator", self.integrator, f"one of {', '.join(INTEGRATORS)}")
         _number("delta_sph", self.delta_sph, lo=0.0, hi=1.0)
         if self.dt_fixed is not None:
             _number("dt_fixed", self.dt_fixed, lo=0.0, lo_open=True)

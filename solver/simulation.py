@@ -31,7 +31,7 @@ from . import backend, eos, terms, walls
 from . import kernel as K
 from .errors import ConfigError, DivergenceError
 from .grid import NeighbourGrid
-from .integrator import DT_COLLAPSE, RHO_ERROR_LIMIT, adaptive_dt
+from .integrator import DT_COLLAPSE, RHO_ERROR_LIMIT, VERLET_EULER_EVERY, adaptive_dt
 from .params import Params
 from .scene import FLUID, WALL, WALL_SLIP, Scene
 
@@ -111,10 +111,14 @@ class Simulation:
         self.m, self.m_n = ti.field(real, N), ti.field(real, N)
         self.kind, self.kind_n = ti.field(ti.i32, N), ti.field(ti.i32, N)
         self.pid, self.pid_n = ti.field(ti.i32, N), ti.field(ti.i32, N)
+        # the Verlet scheme's step n-1 (physics.md 3.7)
+        self.v_prev, self.v_prev_n = vec.field(shape=N), vec.field(shape=N)
+        self.rho_prev, self.rho_prev_n = ti.field(real, N), ti.field(real, N)
         # per-step scratch
         self.p = ti.field(real, N)
         self.acc = vec.field(shape=N)
         self.drho = ti.field(real, N)
+        self.xs = vec.field(shape=N)  # XSPH correction of the one-pass scheme
         self.nu_t = ti.field(real, N)
         self.tau_r2 = mat.field(shape=N)  # T / rho^2 of the SPS stress (present)
         self.p_r2 = ti.field(real, N)  # p / rho^2
@@ -135,6 +139,7 @@ class Simulation:
         self.compile_time = 0.0
         self.phase_time = {"prepass": 0.0, "forces": 0.0, "update": 0.0, "sort": 0.0}
         self.profile = False
+        self.verlet_steps = 0  # Verlet steps since the last Euler step (0: the next one is Euler)
         self._load(scene.x, scene.v, scene.rho, np.full(N, scene.mass), scene.kind,
                    np.arange(N, dtype=np.int32), None)
 
@@ -156,10 +161,11 @@ class Simulation:
             div_v=1 if (p.method == "present" and p.div_v_term) else 0,
             eps_xsph=p.xsph_eps if p.method == "xsph" else 0.0,
             delta_coeff=2.0 * p.delta_sph * self.h * self.c0,
+            one_pass=p.integrator == "verlet",
         )
 
     # ------------------------------------------------------------ loading
-    def _load(self, x, v, rho, m, kind, pid, grad_v):
+    def _load(self, x, v, rho, m, kind, pid, grad_v, v_prev=None, rho_prev=None):
         """Fluid first (stable order), walls after; walls are sorted into their grid once, fluid every step."""
         N, d = self.n, self.dim
         np_real = np.float64 if self.real == ti.f64 else np.float32
@@ -173,6 +179,10 @@ class Simulation:
         self.kind_n.from_numpy(np.ascontiguousarray(kind[order], dtype=np.int32))
         self.pid_n.from_numpy(np.ascontiguousarray(np.asarray(pid)[order], dtype=np.int32))
         self.grad_v_n.from_numpy(np.ascontiguousarray(g[order], dtype=np_real))
+        self.v_prev_n.from_numpy(np.ascontiguousarray(np.asarray(v if v_prev is None else v_prev)[order], dtype=np_real))
+        self.rho_prev_n.from_numpy(np.ascontiguousarray(np.asarray(rho if rho_prev is None else rho_prev)[order],
+                                                        dtype=np_real))
+        self.verlet_steps = 0 if v_prev is None else self.verlet_steps
         self.acc.fill(0.0)
         if self.nw > 0:
             self.wgrid.build(self.x_n, self.nw)
@@ -187,6 +197,7 @@ class Simulation:
             c = self._coefficients()
             self._prepass(c["cs_delta2"], c["use_sps"])
             self._update(0.0, 0.0, 0.0)
+            self._copy_prev()
             self._sort()
 
     @ti.kernel
@@ -214,7 +225,16 @@ class Simulation:
             self.m[i] = self.m_n[j]
             self.kind[i] = self.kind_n[j]
             self.pid[i] = self.pid_n[j]
+            self.v_prev[i] = self.v_prev_n[j]
+            self.rho_prev[i] = self.rho_prev_n[j]
             self.p[i] = eos.pressure(self.rho[i], self.rho0, self.B)  # eq. 16 (walls: overwritten in _prepass)
+
+    @ti.kernel
+    def _copy_prev(self):
+        """Step n-1 := step n in the *_n buffers (the start of the Verlet scheme, or its Euler step)."""
+        for a in range(self.nf):
+            self.v_prev_n[a] = self.v_n[a]
+            self.rho_prev_n[a] = self.rho_n[a]
 
     # ------------------------------------------------------------ kernels
     @ti.kernel
@@ -290,8 +310,10 @@ class Simulation:
         self.p_r2[a] = self.p[a] * inv_rho * inv_rho
 
     @ti.kernel
-    def _forces(self, nu_m: float, use_sps: ti.i32, div_v: ti.i32):
-        """a_a = g + pressure + laminar + SPS + v_a drho_a/dt / rho_a   (physics.md 3.4)."""
+    def _forces(self, nu_m: float, use_sps: ti.i32, div_v: ti.i32, eps_xsph: float, delta_coeff: float,
+                one_pass: ti.template()):
+        """a_a = g + pressure + laminar + SPS + v_a drho_a/dt / rho_a   (physics.md 3.4).
+        one_pass (Verlet, 3.7): also D^n with delta-SPH (3.3, 4.2), grad v^n (3.5) and the XSPH correction."""
         # compile-time constants (ti.static): kernel-scope locals of a multi-loop kernel would be
         # global temporaries, re-read from memory in every pair (measured: forces 14.2 ms -> 8.7 ms)
         h = ti.static(self.h)
@@ -300,16 +322,19 @@ class Simulation:
         tiny2 = ti.static(1e-12 * self.h * self.h)
         inv_h = ti.static(1.0 / self.h)
         c_over_h = ti.static(self.w_norm / self.h)
+        rho_h_grad = ti.static([self.rho0 * g / (self.c0 * self.c0) for g in self.body])  # see _update
         for i in range(N_STATS):
             self.stats[i] = 0.0
         for a in range(self.nf):
             # kernel arguments copied into loop-local values, so the pair loop keeps them in registers
             # (read from the argument buffer in every pair otherwise: forces 14.2 ms -> 8.7 ms at 40k)
-            nu, sps, dv = nu_m, use_sps, div_v
-            xa, va = self.x[a], self.v[a]
+            nu, sps, dv, eps, dc = nu_m, use_sps, div_v, eps_xsph, delta_coeff
+            xa, va, rho_a = self.x[a], self.v[a], self.rho[a]
             pa_r2, inv_rho_a, Ta_r2 = self.p_r2[a], self.inv_rho[a], self.tau_r2[a]
             acc = ti.Vector.zero(float, self.dim)
-            D = 0.0
+            D, D_diff = 0.0, 0.0
+            G = ti.Matrix.zero(float, self.dim, self.dim)
+            xs = ti.Vector.zero(float, self.dim)
             ca = self.fgrid.cell_coord(xa)
             for gi, grid in ti.static(self.grids):  # 0: fluid neighbours, 1: wall neighbours
                 for s in range(grid.n_segments):
@@ -319,7 +344,8 @@ class Simulation:
                         r2 = r_ab.norm_sqr()
                         if tiny2 < r2 < support2:
                             inv_r = 1.0 / ti.sqrt(r2)
-                            gW = K.dw(r2 * inv_r * inv_h, c_over_h) * inv_r * r_ab
+                            q = r2 * inv_r * inv_h
+                            gW = K.dw(q, c_over_h) * inv_r * r_ab
                             m_b, vb = self.m[b], self.v[b]
                             acc += terms.pressure(m_b, pa_r2, self.p_r2[b], gW)
                             D += terms.continuity(m_b, va - vb, gW)  # walls carry their own velocity (3.6)
@@ -332,9 +358,22 @@ class Simulation:
                                                      va - self.v_ghost[b])
                             if sps != 0:
                                 acc += terms.sps_stress(m_b, Ta_r2, self.tau_r2[b], gW)
+                            if ti.static(one_pass):  # the terms of _update, from v^n
+                                if ti.static(gi == 0):
+                                    G += terms.velocity_gradient(m_b * self.inv_rho[b], va - vb, gW)
+                                    if eps != 0.0:
+                                        xs += terms.xsph(m_b, rho_a, self.rho[b], vb - va, K.w(q, self.w_norm))
+                                    if dc != 0.0:
+                                        D_diff += terms.density_diffusion(m_b * self.inv_rho[b], rho_a - self.rho[b],
+                                                                          ti.Vector(rho_h_grad).dot(r_ab), r_ab,
+                                                                          r2, eta2, gW, dc)
+                                elif self.kind[b] == WALL:
+                                    G += terms.velocity_gradient(m_b * self.inv_rho[b], va - self.v_ghost[b], gW)
             if dv != 0:
                 acc += va * D * inv_rho_a  # -v (div v), paper eq. 13 (physics.md 3.4)
-            self.drho[a] = D
+            self.drho[a] = D + D_diff
+            if ti.static(one_pass):
+                self.grad_v_n[a], self.xs[a] = G, xs
             self.acc[a] = acc + ti.Vector(self.body)
             ti.atomic_max(self.stats[A_MAX], acc.norm())
             ti.atomic_max(self.stats[V_MAX], va.norm())
@@ -390,17 +429,38 @@ class Simulation:
             rho1 = rho_a + dt_ * D
             self.drho[a] = D  # the density rate applied (overwrites _forces' kinematic one)
             x1 = self.fgrid.wrap(xa + dt_ * (va1 + eps * xs))
-            self.x_n[a], self.rho_n[a], self.grad_v_n[a] = x1, rho1, G
-            self.m_n[a], self.kind_n[a], self.pid_n[a] = self.m[a], self.kind[a], self.pid[a]
-            ti.atomic_max(self.stats[RHO_ERR], ti.abs(rho1 / self.rho0 - 1.0))
-            self.stats[CHECKSUM] += x1.sum() + va1.sum() + rho1 / self.rho0
-            out = False
-            for k in ti.static(range(self.dim)):
-                if ti.static(not self.periodic[k]):
-                    out = out or x1[k] < self.box_lo[k] or x1[k] >= self.box_hi[k]
-            if out:
-                self.stats[N_OUT] += 1.0
-                ti.atomic_min(self.first_out[None], a)
+            self.grad_v_n[a] = G
+            self._write_next(a, x1, va1, rho1)
+
+    @ti.kernel
+    def _advance_verlet(self, dt: float, eps_xsph: float, euler: ti.i32):
+        """The one-pass Verlet scheme (physics.md 3.7; integrator.py): per particle, no neighbour loop."""
+        self.first_out[None] = self.n
+        for a in range(self.nf):
+            dt_, eps = dt, eps_xsph
+            va, acc, D = self.v[a], self.acc[a], self.drho[a]
+            va1, rho1 = self.v_prev[a] + 2.0 * dt_ * acc, self.rho_prev[a] + 2.0 * dt_ * D
+            if euler != 0:
+                va1, rho1 = va + dt_ * acc, self.rho[a] + dt_ * D
+            x1 = self.fgrid.wrap(self.x[a] + dt_ * (va + eps * self.xs[a]) + 0.5 * dt_ * dt_ * acc)
+            self.v_n[a] = va1
+            self.v_prev_n[a], self.rho_prev_n[a] = va, self.rho[a]
+            self._write_next(a, x1, va1, rho1)
+
+    @ti.func
+    def _write_next(self, a, x1, va1, rho1):
+        """Step n+1 of particle a into the *_n buffers, with the reductions of the divergence check."""
+        self.x_n[a], self.rho_n[a] = x1, rho1
+        self.m_n[a], self.kind_n[a], self.pid_n[a] = self.m[a], self.kind[a], self.pid[a]
+        ti.atomic_max(self.stats[RHO_ERR], ti.abs(rho1 / self.rho0 - 1.0))
+        self.stats[CHECKSUM] += x1.sum() + va1.sum() + rho1 / self.rho0
+        out = False
+        for k in ti.static(range(self.dim)):
+            if ti.static(not self.periodic[k]):
+                out = out or x1[k] < self.box_lo[k] or x1[k] >= self.box_hi[k]
+        if out:
+            self.stats[N_OUT] += 1.0
+            ti.atomic_min(self.first_out[None], a)
 
     # ------------------------------------------------------------ stepping
     def step(self, dt_max=None) -> float:
@@ -409,7 +469,8 @@ class Simulation:
         first = self.step_count == 0 and self.compile_time == 0.0
         c = self._coefficients()
         self._timed("prepass", self._prepass, c["cs_delta2"], c["use_sps"])
-        self._timed("forces", self._forces, c["nu_m"], c["use_sps"], c["div_v"])
+        self._timed("forces", self._forces, c["nu_m"], c["use_sps"], c["div_v"], c["eps_xsph"], c["delta_coeff"],
+                    c["one_pass"])
         st = self.stats.to_numpy()
         a_max, v_max = float(st[A_MAX]), float(st[V_MAX])
         nu_max = c["nu_m"] + float(st[NU_MAX])
@@ -425,7 +486,13 @@ class Simulation:
         dt = self.params.dt_fixed if self.params.dt_fixed is not None else dt_cfl
         if dt_max is not None:
             dt = min(dt, dt_max)
-        self._timed("update", self._update, dt, c["eps_xsph"], c["delta_coeff"])
+        if c["one_pass"]:
+            euler = self.verlet_steps % VERLET_EULER_EVERY == 0
+            self._timed("update", self._advance_verlet, dt, c["eps_xsph"], 1 if euler else 0)
+            self.verlet_steps = 1 if euler else self.verlet_steps + 1
+        else:
+            self._timed("update", self._update, dt, c["eps_xsph"], c["delta_coeff"])
+            self.verlet_steps = 0  # a later switch to Verlet starts with an Euler step
         self._check(dt)
         self._timed("sort", self._sort)
         self.t += dt
@@ -504,7 +571,7 @@ class Simulation:
         """a(r^n, rho^n, v^n) with the current parameters, by particle id, without stepping."""
         c = self._coefficients()
         self._prepass(c["cs_delta2"], c["use_sps"])
-        self._forces(c["nu_m"], c["use_sps"], c["div_v"])
+        self._forces(c["nu_m"], c["use_sps"], c["div_v"], 0.0, 0.0, False)
         return self._by_id(self.acc)
 
     def density_rate(self) -> np.ndarray:
@@ -535,13 +602,16 @@ class Simulation:
         return {"t": self.t, "step": self.step_count, "dt": self.dt, "dt0": -1.0 if self.dt0 is None else self.dt0,
                 "x": self.x.to_numpy(), "v": self.v.to_numpy(), "rho": self.rho.to_numpy(),
                 "grad_v": self.grad_v.to_numpy(), "m": self.m.to_numpy(), "kind": self.kind.to_numpy(),
-                "pid": self.pid.to_numpy()}
+                "pid": self.pid.to_numpy(), "v_prev": self.v_prev.to_numpy(), "rho_prev": self.rho_prev.to_numpy(),
+                "verlet_steps": self.verlet_steps}
 
     def load_state(self, st: dict) -> None:
         """Restore a state() dict (same scene)."""
         if len(st["pid"]) != self.n:
             raise ConfigError("state.particles", len(st["pid"]), f"{self.n} particles (the scene's count)")
-        self._load(st["x"], st["v"], st["rho"], st["m"], st["kind"], st["pid"], st["grad_v"])
+        self.verlet_steps = int(st.get("verlet_steps", 0))  # older checkpoints: restart Verlet with an Euler step
+        self._load(st["x"], st["v"], st["rho"], st["m"], st["kind"], st["pid"], st["grad_v"], st.get("v_prev"),
+                   st.get("rho_prev"))
         self.t, self.step_count, self.dt = float(st["t"]), int(st["step"]), float(st["dt"])
         self.dt0 = None if float(st["dt0"]) < 0 else float(st["dt0"])
 

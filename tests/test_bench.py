@@ -35,9 +35,18 @@ def test_quick_benches(tmp_path):
     assert list(rows[0]) == bench.SPEED_COLUMNS and len(rows) == 3
     assert all(float(r["particle_steps_per_s"]) > 1e4 for r in rows)
     assert (out / "speed.png").stat().st_size > 5000
+    # the one-pass Verlet scheme: its own cells and rows beside the symplectic ones
+    assert bench.main_bench(["speed", "--quick", "--out", str(out), "--quiet", "--integrator", "verlet",
+                             "--methods", "sph"]) == 0
+    rows = _rows(out / "speed.csv")
+    assert sorted(r["integrator"] for r in rows) == ["symplectic"] * 3 + ["verlet"]
+    assert (out / "speed_verlet.png").stat().st_size > 5000
 
 
 def test_bad_bench_input(capsys):
     assert bench.main_bench(["stability", "--quick", "--methods", "lbm", "--out", "/tmp/never"]) == 2
     err = capsys.readouterr().err
     assert "--methods = 'lbm'" in err and err.count("\n") == 1
+    assert bench.main_bench(["speed", "--quick", "--dims", "4", "--out", "/tmp/never"]) == 2
+    err = capsys.readouterr().err
+    assert "--dims = '4'" in err and "2, 3 or 2,3" in err and err.count("\n") == 1

@@ -226,3 +226,42 @@ def test_delta_sph_leaves_the_hydrostatic_density_alone():
     without_g = Simulation(column(False), Params(method="sph", delta_sph=0.1)).density_rate()
     assert np.abs(with_g).max() < 1e-3 * scale
     assert np.abs(without_g).max() > 0.1 * scale
+
+
+def free_particles(n=3, g=-9.81):
+    """Particles far apart (no neighbours) in a large box: each falls freely under g."""
+    x = np.array([[0.1 + 0.2 * i, 0.9] for i in range(n)])
+    v = np.tile([0.3, 0.5], (n, 1))
+    return Scene(name="free", dim=2, dx=0.01, h=0.013, x=x, v=v, rho=np.full(n, 1000.0), kind=np.zeros(n, np.int8),
+                 box_lo=(0.0, 0.0), box_hi=(1.0, 1.0), periodic=(False, False), body_force=(0.0, g), c0=10.0)
+
+
+@pytest.mark.parametrize("integrator", ["symplectic", "verlet"])
+def test_integrators_on_free_fall(integrator):
+    """physics.md 3.7 on a constant acceleration g from v0: Verlet (Euler first step) gives v = v0 + g t and
+    r = r0 + v0 t + g t^2 / 2 exactly; symplectic Euler gives the same v and r displaced by g dt t / 2."""
+    dt, n, g = 1e-3, 100, -9.81
+    sc = free_particles(g=g)
+    sim = Simulation(sc, Params(method="sph", integrator=integrator, dt_fixed=dt))
+    for _ in range(n):
+        sim.step()
+    t = n * dt
+    s = sim.snapshot()
+    np.testing.assert_allclose(s.v[:, 1], 0.5 + g * t, rtol=1e-5)
+    y_exact = 0.9 + 0.5 * t + 0.5 * g * t * t
+    offset = 0.0 if integrator == "verlet" else 0.5 * g * dt * t
+    np.testing.assert_allclose(s.x[:, 1], y_exact + offset, atol=2e-6)
+    np.testing.assert_allclose(s.x[:, 0], sc.x[:, 0] + 0.3 * t, atol=2e-6)
+
+
+def test_verlet_can_be_switched_on_between_steps():
+    """A live switch: symplectic steps, then Verlet (which restarts with an Euler step), still exact in v."""
+    dt, g = 1e-3, -9.81
+    sim = Simulation(free_particles(g=g), Params(method="sph", dt_fixed=dt))
+    for _ in range(10):
+        sim.step()
+    sim.params.integrator = "verlet"
+    for _ in range(50):
+        sim.step()
+    np.testing.assert_allclose(sim.snapshot().v[:, 1], 0.5 + g * 60 * dt, rtol=1e-5)
+    assert sim.verlet_steps == 50 % 40  # Euler at its first step and again 40 steps later

@@ -27,9 +27,9 @@ DX = 0.008
 G = 9.81
 
 
-def run_tank(method, visc_mult=None, t_end=1.0, sample=0.01, delta_sph=0.0):
+def run_tank(method, visc_mult=None, t_end=1.0, sample=0.01, delta_sph=0.0, integrator="symplectic"):
     sc = scene.tank_at_rest(DX)
-    sim = Simulation(sc, Params(method=method, visc_mult=visc_mult, delta_sph=delta_sph))
+    sim = Simulation(sc, Params(method=method, visc_mult=visc_mult, delta_sph=delta_sph, integrator=integrator))
     H, L = sc.info["depth"], sc.info["tank_length"]
     rows, worst = [], {"y_min": np.inf, "x_min": np.inf, "x_max": -np.inf}
     for k in range(1, int(round(t_end / sample)) + 1):
@@ -71,6 +71,17 @@ def test_delta_sph_stops_the_present_tank_from_growing():
     assert abs(p_bottom[t >= 0.5 - 1e-9].mean() / (1000.0 * G * (H - DX / 2)) - 1) < 0.02
     assert worst["y_min"] > 0 and worst["x_min"] > 0 and worst["x_max"] < L
     assert rms[t > 0.945].mean() <= rms[(t > 0.445) & (t < 0.505)].mean()
+
+
+def test_verlet_keeps_the_tank_at_rest():
+    """The one-pass Verlet scheme (physics.md 3.7) passes the sph rules of 5.1 as the symplectic one does
+    (measured: RMS speed 1.40 % of sqrt(gH) at 0.5 s, 0.99 % at 1 s; symplectic 1.52 %, 1.00 %)."""
+    rows, worst, H, L = run_tank("sph", integrator="verlet")
+    t, p_bottom, rms = rows.T
+    assert abs(p_bottom[t >= 0.5 - 1e-9].mean() / (1000.0 * G * (H - DX / 2)) - 1) < 0.02
+    assert worst["y_min"] > 0 and worst["x_min"] > 0 and worst["x_max"] < L
+    at_one = rms[t > 0.945].mean()
+    assert at_one <= rms[(t > 0.445) & (t < 0.505)].mean() and at_one < 0.02 * np.sqrt(G * H)
 
 
 def test_ordered_integrator_keeps_an_inviscid_tank():
