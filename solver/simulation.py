@@ -36,6 +36,8 @@ from .params import Params
 from .scene import FLUID, WALL, WALL_SLIP, Scene
 
 ETA2 = 0.01  # Morris et al. (1997) regulariser eta^2 = 0.01 h^2 (physics.md 3.4)
+# bits of _forces' compile-time `one_pass` option: the Verlet pass and which of its extra terms it sums
+ONE_PASS, WITH_GRAD, WITH_XSPH, WITH_DELTA = 1, 2, 4, 8
 # slots of the reduction vector `stats`
 A_MAX, V_MAX, NU_MAX, RHO_ERR, CHECKSUM, N_OUT, N_STATS = 0, 1, 2, 3, 4, 5, 8
 
@@ -140,6 +142,7 @@ class Simulation:
         self.phase_time = {"prepass": 0.0, "forces": 0.0, "update": 0.0, "sort": 0.0}
         self.profile = False
         self.verlet_steps = 0  # Verlet steps since the last Euler step (0: the next one is Euler)
+        self.grad_valid = True  # False after a Verlet step that skipped grad v (sph, xsph): recomputed when needed
         self._load(scene.x, scene.v, scene.rho, np.full(N, scene.mass), scene.kind,
                    np.arange(N, dtype=np.int32), None)
 
@@ -161,7 +164,9 @@ class Simulation:
             div_v=1 if (p.method == "present" and p.div_v_term) else 0,
             eps_xsph=p.xsph_eps if p.method == "xsph" else 0.0,
             delta_coeff=2.0 * p.delta_sph * self.h * self.c0,
-            one_pass=p.integrator == "verlet",
+            one_pass=0 if p.integrator != "verlet" else (ONE_PASS | (WITH_GRAD if use_sps else 0)
+                                                         | (WITH_XSPH if p.method == "xsph" and p.xsph_eps > 0 else 0)
+                                                         | (WITH_DELTA if p.delta_sph > 0 else 0)),
         )
 
     # ------------------------------------------------------------ loading
@@ -313,7 +318,8 @@ class Simulation:
     def _forces(self, nu_m: float, use_sps: ti.i32, div_v: ti.i32, eps_xsph: float, delta_coeff: float,
                 one_pass: ti.template()):
         """a_a = g + pressure + laminar + SPS + v_a drho_a/dt / rho_a   (physics.md 3.4).
-        one_pass (Verlet, 3.7): also D^n with delta-SPH (3.3, 4.2), grad v^n (3.5) and the XSPH correction."""
+        one_pass (Verlet, 3.7; bits ONE_PASS | WITH_GRAD | WITH_XSPH | WITH_DELTA, compile-time so that the
+        pair loop carries only the terms in use): also D^n with delta-SPH (3.3, 4.2), grad v^n (3.5), XSPH."""
         # compile-time constants (ti.static): kernel-scope locals of a multi-loop kernel would be
         # global temporaries, re-read from memory in every pair (measured: forces 14.2 ms -> 8.7 ms)
         h = ti.static(self.h)
@@ -358,22 +364,26 @@ class Simulation:
                                                      va - self.v_ghost[b])
                             if sps != 0:
                                 acc += terms.sps_stress(m_b, Ta_r2, self.tau_r2[b], gW)
-                            if ti.static(one_pass):  # the terms of _update, from v^n
+                            if ti.static(one_pass & ONE_PASS):  # the terms of _update, from v^n
                                 if ti.static(gi == 0):
-                                    G += terms.velocity_gradient(m_b * self.inv_rho[b], va - vb, gW)
-                                    if eps != 0.0:
+                                    if ti.static(one_pass & WITH_GRAD):
+                                        G += terms.velocity_gradient(m_b * self.inv_rho[b], va - vb, gW)
+                                    if ti.static(one_pass & WITH_XSPH):
                                         xs += terms.xsph(m_b, rho_a, self.rho[b], vb - va, K.w(q, self.w_norm))
-                                    if dc != 0.0:
+                                    if ti.static(one_pass & WITH_DELTA):
                                         D_diff += terms.density_diffusion(m_b * self.inv_rho[b], rho_a - self.rho[b],
                                                                           ti.Vector(rho_h_grad).dot(r_ab), r_ab,
                                                                           r2, eta2, gW, dc)
-                                elif self.kind[b] == WALL:
-                                    G += terms.velocity_gradient(m_b * self.inv_rho[b], va - self.v_ghost[b], gW)
+                                elif ti.static(one_pass & WITH_GRAD):
+                                    if self.kind[b] == WALL:
+                                        G += terms.velocity_gradient(m_b * self.inv_rho[b], va - self.v_ghost[b], gW)
             if dv != 0:
                 acc += va * D * inv_rho_a  # -v (div v), paper eq. 13 (physics.md 3.4)
             self.drho[a] = D + D_diff
-            if ti.static(one_pass):
-                self.grad_v_n[a], self.xs[a] = G, xs
+            if ti.static(one_pass & WITH_GRAD):
+                self.grad_v_n[a] = G
+            if ti.static(one_pass & WITH_XSPH):
+                self.xs[a] = xs
             self.acc[a] = acc + ti.Vector(self.body)
             ti.atomic_max(self.stats[A_MAX], acc.norm())
             ti.atomic_max(self.stats[V_MAX], va.norm())
@@ -442,7 +452,10 @@ class Simulation:
             va1, rho1 = self.v_prev[a] + 2.0 * dt_ * acc, self.rho_prev[a] + 2.0 * dt_ * D
             if euler != 0:
                 va1, rho1 = va + dt_ * acc, self.rho[a] + dt_ * D
-            x1 = self.fgrid.wrap(self.x[a] + dt_ * (va + eps * self.xs[a]) + 0.5 * dt_ * dt_ * acc)
+            xs = ti.Vector.zero(float, self.dim)
+            if eps != 0.0:
+                xs = self.xs[a]
+            x1 = self.fgrid.wrap(self.x[a] + dt_ * (va + eps * xs) + 0.5 * dt_ * dt_ * acc)
             self.v_n[a] = va1
             self.v_prev_n[a], self.rho_prev_n[a] = va, self.rho[a]
             self._write_next(a, x1, va1, rho1)
@@ -468,6 +481,8 @@ class Simulation:
         t_start = time.perf_counter()
         first = self.step_count == 0 and self.compile_time == 0.0
         c = self._coefficients()
+        if c["use_sps"] and not self.grad_valid:
+            self._refresh_grad()
         self._timed("prepass", self._prepass, c["cs_delta2"], c["use_sps"])
         self._timed("forces", self._forces, c["nu_m"], c["use_sps"], c["div_v"], c["eps_xsph"], c["delta_coeff"],
                     c["one_pass"])
@@ -490,9 +505,11 @@ class Simulation:
             euler = self.verlet_steps % VERLET_EULER_EVERY == 0
             self._timed("update", self._advance_verlet, dt, c["eps_xsph"], 1 if euler else 0)
             self.verlet_steps = 1 if euler else self.verlet_steps + 1
+            self.grad_valid = bool(c["one_pass"] & WITH_GRAD)
         else:
             self._timed("update", self._update, dt, c["eps_xsph"], c["delta_coeff"])
             self.verlet_steps = 0  # a later switch to Verlet starts with an Euler step
+            self.grad_valid = True
         self._check(dt)
         self._timed("sort", self._sort)
         self.t += dt
@@ -560,6 +577,8 @@ class Simulation:
         def by_id(f):
             return f.to_numpy()[order]
 
+        if not self.grad_valid:
+            self._refresh_grad()
         c = self._coefficients()
         self._prepass(c["cs_delta2"], c["use_sps"])  # p of walls and nu_t for the current parameters
         return Snapshot(t=self.t, step=self.step_count, dt=self.dt_cfl or self.dt, x=by_id(self.x), v=by_id(self.v),
@@ -569,10 +588,24 @@ class Simulation:
 
     def evaluate_acceleration(self) -> np.ndarray:
         """a(r^n, rho^n, v^n) with the current parameters, by particle id, without stepping."""
+        if not self.grad_valid:
+            self._refresh_grad()
         c = self._coefficients()
         self._prepass(c["cs_delta2"], c["use_sps"])
-        self._forces(c["nu_m"], c["use_sps"], c["div_v"], 0.0, 0.0, False)
+        self._forces(c["nu_m"], c["use_sps"], c["div_v"], 0.0, 0.0, 0)
         return self._by_id(self.acc)
+
+    def _refresh_grad(self):
+        """grad v of the current state into grad_v (after Verlet steps of a method that needed none)."""
+        self._prepass(0.0, 0)
+        self._update(0.0, 0.0, 0.0)  # dt = 0: grad v into grad_v_n, in the current (sorted) order
+        self._copy_grad()
+        self.grad_valid = True
+
+    @ti.kernel
+    def _copy_grad(self):
+        for a in range(self.nf):
+            self.grad_v[a] = self.grad_v_n[a]
 
     def density_rate(self) -> np.ndarray:
         """drho/dt of the density update (continuity with the current v, plus delta-SPH), by id, fluid only."""

@@ -265,3 +265,14 @@ def test_verlet_can_be_switched_on_between_steps():
         sim.step()
     np.testing.assert_allclose(sim.snapshot().v[:, 1], 0.5 + g * 60 * dt, rtol=1e-5)
     assert sim.verlet_steps == 50 % 40  # Euler at its first step and again 40 steps later
+
+
+def test_verlet_switch_to_present_uses_a_fresh_gradient():
+    """Verlet steps of sph skip grad v; a switch to present recomputes it, so the SPS stress of the next step
+    equals that of a run that was present (and computing grad v) all along."""
+    a = Simulation(random_box(), Params(method="sph", visc_mult=100.0, integrator="verlet"))
+    for _ in range(5):
+        a.step()
+    assert not a.grad_valid
+    a.set_method("present")
+    np.testing.assert_allclose(a.snapshot().grad_v, a.fresh_velocity_gradient(), rtol=1e-5, atol=1e-6)
