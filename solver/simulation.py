@@ -636,13 +636,14 @@ class Simulation:
                 "x": self.x.to_numpy(), "v": self.v.to_numpy(), "rho": self.rho.to_numpy(),
                 "grad_v": self.grad_v.to_numpy(), "m": self.m.to_numpy(), "kind": self.kind.to_numpy(),
                 "pid": self.pid.to_numpy(), "v_prev": self.v_prev.to_numpy(), "rho_prev": self.rho_prev.to_numpy(),
-                "verlet_steps": self.verlet_steps}
+                "verlet_steps": self.verlet_steps, "grad_valid": self.grad_valid}
 
     def load_state(self, st: dict) -> None:
         """Restore a state() dict (same scene)."""
         if len(st["pid"]) != self.n:
             raise ConfigError("state.particles", len(st["pid"]), f"{self.n} particles (the scene's count)")
         self.verlet_steps = int(st.get("verlet_steps", 0))  # older checkpoints: restart Verlet with an Euler step
+        self.grad_valid = bool(st.get("grad_valid", True))
         self._load(st["x"], st["v"], st["rho"], st["m"], st["kind"], st["pid"], st["grad_v"], st.get("v_prev"),
                    st.get("rho_prev"))
         self.t, self.step_count, self.dt = float(st["t"]), int(st["step"]), float(st["dt"])

@@ -276,3 +276,20 @@ def test_verlet_switch_to_present_uses_a_fresh_gradient():
     assert not a.grad_valid
     a.set_method("present")
     np.testing.assert_allclose(a.snapshot().grad_v, a.fresh_velocity_gradient(), rtol=1e-5, atol=1e-6)
+
+
+def test_verlet_state_round_trip_is_bit_identical():
+    """state()/load_state() carry step n-1 and the Euler counter: a resumed Verlet run equals the uninterrupted one."""
+    p = dict(method="present", integrator="verlet", visc_mult=100.0)
+    a = Simulation(random_box(), Params(**p))
+    for _ in range(25):
+        a.step()
+    st = a.state()
+    for _ in range(30):  # crosses the Euler step at 40
+        a.step()
+    b = Simulation(random_box(), Params(**p))
+    b.load_state(st)
+    for _ in range(30):
+        b.step()
+    np.testing.assert_array_equal(a.state()["x"], b.state()["x"])
+    np.testing.assert_array_equal(a.state()["v"], b.state()["v"])
