@@ -252,6 +252,8 @@ def bench_speed(out: Path, quick: bool, methods, threads, fresh: bool, quiet: bo
     all_rows = [{"integrator": "symplectic", **json.loads(p.read_text())} for p in sorted(cache.glob("speed_*.json"))]
     write_csv(out / "speed.csv", sorted(all_rows, key=lambda r: (r["threads"] or 0, r["integrator"], r["dim"],
                                                                  r["method"], r["n_fluid"])), SPEED_COLUMNS)
+    if not quick:  # the chart and summary: every stored cell of this thread count and integrator, both dims
+        rows = [r for r in all_rows if r["threads"] == threads and r["integrator"] == integrator]
     summary = {"machine": _machine(threads), "rows": rows, "phases_ms_per_step": phases, "compile": comp}
     stem = f"speed_{threads or 'all'}threads{tag}" if not quick else f"speed{tag}"
     (out / f"{stem}.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
