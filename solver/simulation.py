@@ -36,6 +36,7 @@ from .params import Params
 from .scene import FLUID, WALL, WALL_SLIP, Scene
 
 ETA2 = 0.01  # Morris et al. (1997) regulariser eta^2 = 0.01 h^2 (physics.md 3.4)
+BOX_BLOCK = 1024  # particles per block of the fluid bounding-box reduction
 # bits of _forces' compile-time `one_pass` option: the Verlet pass and which of its extra terms it sums
 ONE_PASS, WITH_GRAD, WITH_XSPH, WITH_DELTA = 1, 2, 4, 8
 # slots of the reduction vector `stats`
@@ -300,13 +301,20 @@ class Simulation:
 
     @ti.kernel
     def _fluid_box(self):
+        """Bounding box of the fluid: a serial min/max per block of particles, one atomic per block
+        (an atomic per particle on the same few addresses cost 0.6 - 1.0 ms at 20k)."""
         for k in ti.static(range(self.dim)):
             self.fluid_lo[None][k] = 1e30
             self.fluid_hi[None][k] = -1e30
-        for a in range(self.nf):
+        for blk in range((self.nf + BOX_BLOCK - 1) // BOX_BLOCK):
+            lo = ti.Vector([1e30] * self.dim, dt=float)
+            hi = -lo
+            for a in range(blk * BOX_BLOCK, ti.min((blk + 1) * BOX_BLOCK, self.nf)):
+                lo = ti.min(lo, self.x[a])
+                hi = ti.max(hi, self.x[a])
             for k in ti.static(range(self.dim)):
-                ti.atomic_min(self.fluid_lo[None][k], self.x[a][k])
-                ti.atomic_max(self.fluid_hi[None][k], self.x[a][k])
+                ti.atomic_min(self.fluid_lo[None][k], lo[k])
+                ti.atomic_max(self.fluid_hi[None][k], hi[k])
 
     @ti.func
     def _pair_factors(self, a, inv_rho):
