@@ -14,6 +14,11 @@ neighbour is known at compile time). One step is five kernel launches:
     (host)    divergence check; on failure the state of step n is still in place
     _sort     counting sort of the *_n buffers by cell into the state fields (grid.py), p = EOS(rho)
 
+With integrator = 'verlet' (physics.md 3.7) _forces also sums D^n, grad v^n, XSPH and delta-SPH, and
+_advance_verlet, a per-particle kernel, replaces _update. Which of those extra terms the pass sums is a
+compile-time option, so a live change that switches one on or off (C_S to 0, a method change) compiles
+that variant once.
+
 The velocity gradient used by the SPS stress of step n+1 is the one _update
 computed from v^{n+1} at r^n (DualSPHysics reuses the previous step's gradient
 the same way); tests/test_simulation.py checks it against the same-step one.
