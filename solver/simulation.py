@@ -98,6 +98,8 @@ class Simulation:
         self.box_hi = tuple(float(v) for v in scene.box_hi)
         self.periodic = tuple(bool(p) for p in scene.periodic)
         self.w_norm = K.norm(d, self.h)
+        # rho0 g / c0^2: the hydrostatic density gradient that delta-SPH must not diffuse (Fourtakas et al. 2019)
+        self.rho_h_grad = tuple(self.rho0 * g / (self.c0 * self.c0) for g in self.body)
         self.nf = self.n_fluid
         self.nw = self.n - self.nf
         # cells of 2h (3-cell stencil) in 2D; cells of h (5-cell stencil) in 3D, where scanning 125 h^3
@@ -341,7 +343,6 @@ class Simulation:
         tiny2 = ti.static(1e-12 * self.h * self.h)
         inv_h = ti.static(1.0 / self.h)
         c_over_h = ti.static(self.w_norm / self.h)
-        rho_h_grad = ti.static([self.rho0 * g / (self.c0 * self.c0) for g in self.body])  # see _update
         for i in range(N_STATS):
             self.stats[i] = 0.0
         for a in range(self.nf):
@@ -385,7 +386,7 @@ class Simulation:
                                         xs += terms.xsph(m_b, rho_a, self.rho[b], vb - va, K.w(q, self.w_norm))
                                     if ti.static(one_pass & WITH_DELTA):
                                         D_diff += terms.density_diffusion(m_b * self.inv_rho[b], rho_a - self.rho[b],
-                                                                          ti.Vector(rho_h_grad).dot(r_ab), r_ab,
+                                                                          ti.Vector(self.rho_h_grad).dot(r_ab), r_ab,
                                                                           r2, eta2, gW, dc)
                                 elif ti.static(one_pass & WITH_GRAD):
                                     if self.kind[b] == WALL:
@@ -407,8 +408,6 @@ class Simulation:
         """v^{n+1}, rho^{n+1} with the new velocity (+ delta-SPH diffusion), grad v, XSPH and r^{n+1}
         (physics.md 3.3, 3.5, 3.7, 4.2)."""
         eta2 = ti.static(ETA2 * self.h * self.h)
-        # rho0 g / c0^2: the hydrostatic density gradient that delta-SPH must not diffuse (Fourtakas et al. 2019)
-        rho_h_grad = ti.static([self.rho0 * g / (self.c0 * self.c0) for g in self.body])
         support2 = ti.static((K.SUPPORT * self.h) ** 2)  # compile-time constants (see _forces)
         tiny2 = ti.static(1e-12 * self.h * self.h)
         inv_h = ti.static(1.0 / self.h)
@@ -443,7 +442,7 @@ class Simulation:
                                     xs += terms.xsph(m_b, rho_a, self.rho[b], vb1 - va1, K.w(q, self.w_norm))
                                 if dc != 0.0:  # fluid-fluid pairs only (as DualSPHysics)
                                     D += terms.density_diffusion(m_b * self.inv_rho[b], rho_a - self.rho[b],
-                                                                 ti.Vector(rho_h_grad).dot(r_ab), r_ab, r2, eta2,
+                                                                 ti.Vector(self.rho_h_grad).dot(r_ab), r_ab, r2, eta2,
                                                                  gW, dc)
                             else:
                                 D += terms.continuity(m_b, va1 - self.v[b], gW)  # the wall's own velocity

@@ -268,14 +268,34 @@ def test_verlet_can_be_switched_on_between_steps():
 
 
 def test_verlet_switch_to_present_uses_a_fresh_gradient():
-    """Verlet steps of sph skip grad v; a switch to present recomputes it, so the SPS stress of the next step
-    equals that of a run that was present (and computing grad v) all along."""
-    a = Simulation(random_box(), Params(method="sph", visc_mult=100.0, integrator="verlet"))
+    """Verlet steps of sph skip grad v; the first present step after a switch recomputes it, so it equals a
+    step taken from the same state with grad v computed independently, and differs from one with the stale grad v."""
+    p = dict(method="sph", visc_mult=100.0, integrator="verlet")
+    a = Simulation(random_box(), Params(**p))
     for _ in range(5):
         a.step()
     assert not a.grad_valid
+    st = a.state()
+    v0 = np.empty_like(st["v"])
+    v0[st["pid"]] = st["v"]  # by id
     a.set_method("present")
-    np.testing.assert_allclose(a.snapshot().grad_v, a.fresh_velocity_gradient(), rtol=1e-5, atol=1e-6)
+    a.params.cs = 0.5  # a strong SPS stress, so a stale gradient shows
+    a.step()
+    q = {**p, "method": "present", "cs": 0.5}
+
+    def present_step(grad_internal):
+        sim = Simulation(random_box(), Params(**q))
+        sim.load_state({**st, "grad_v": grad_internal, "grad_valid": True})
+        sim.step()
+        return sim.snapshot().v - v0  # the velocity change of the step, by id
+
+    probe = Simulation(random_box(), Params(**q))
+    probe.load_state(st)
+    fresh = probe.fresh_velocity_gradient()[st["pid"]]  # by id -> the state's internal order
+    v_fresh, v_stale = present_step(fresh), present_step(st["grad_v"])
+    v_a = a.snapshot().v - v0
+    np.testing.assert_allclose(v_a, v_fresh, rtol=1e-4, atol=1e-6 * np.abs(v_a).max())
+    assert np.abs(v_a - v_stale).max() > 1e-2 * np.abs(v_a).max()
 
 
 def test_verlet_state_round_trip_is_bit_identical():
