@@ -134,7 +134,10 @@ class Simulation:
         self.p_r2 = ti.field(real, N)  # p / rho^2
         self.inv_rho = ti.field(real, N)  # 1 / rho
         self.v_ghost = vec.field(shape=N)
-        self.stats = ti.field(real, N_STATS)
+        self.stats = ti.field(real, N_STATS)  # the reductions, packed for one read per phase
+        # one 0-D field per reduction: Taichi keeps an atomic on a 0-D field in thread-local storage, while
+        # atomics on slots of one vector field contend across threads (2 threads: a light loop 15 -> 35 ms)
+        self.red = {k: ti.field(real, ()) for k in (A_MAX, V_MAX, NU_MAX, RHO_ERR, CHECKSUM, N_OUT)}
         self.wall_wet = ti.field(ti.i32, self.wgrid.n_cells)  # 1 where a wall cell had fluid near last prepass
         self.wall_cells = ti.field(ti.i32, max(self.nw, 1))  # the non-empty wall cells (built once)
         self.n_wall_cells = 0
@@ -343,8 +346,8 @@ class Simulation:
         tiny2 = ti.static(1e-12 * self.h * self.h)
         inv_h = ti.static(1.0 / self.h)
         c_over_h = ti.static(self.w_norm / self.h)
-        for i in range(N_STATS):
-            self.stats[i] = 0.0
+        for k in ti.static((A_MAX, V_MAX, NU_MAX)):
+            self.red[k][None] = 0.0
         for a in range(self.nf):
             # kernel arguments copied into loop-local values, so the pair loop keeps them in registers
             # (read from the argument buffer in every pair otherwise: forces 14.2 ms -> 8.7 ms at 40k)
@@ -399,9 +402,10 @@ class Simulation:
             if ti.static(one_pass & WITH_XSPH):
                 self.xs[a] = xs
             self.acc[a] = acc + ti.Vector(self.body)
-            ti.atomic_max(self.stats[A_MAX], acc.norm())
-            ti.atomic_max(self.stats[V_MAX], va.norm())
-            ti.atomic_max(self.stats[NU_MAX], self.nu_t[a])
+            ti.atomic_max(self.red[A_MAX][None], acc.norm())
+            ti.atomic_max(self.red[V_MAX][None], va.norm())
+            ti.atomic_max(self.red[NU_MAX][None], self.nu_t[a])
+        self._pack_stats((A_MAX, V_MAX, NU_MAX))
 
     @ti.kernel
     def _update(self, dt: float, eps_xsph: float, delta_coeff: float):
@@ -413,6 +417,7 @@ class Simulation:
         inv_h = ti.static(1.0 / self.h)
         c_over_h = ti.static(self.w_norm / self.h)
         self.first_out[None] = self.n
+        self._reset_stats((RHO_ERR, CHECKSUM, N_OUT))
         for i in range(self.nf):  # the kick v^{n+1} = v^n + dt a^n, once per particle
             self.v_n[i] = self.v[i] + dt * self.acc[i]
         for a in range(self.nf):
@@ -453,11 +458,13 @@ class Simulation:
             x1 = self.fgrid.wrap(xa + dt_ * (va1 + eps * xs))
             self.grad_v_n[a] = G
             self._write_next(a, x1, va1, rho1)
+        self._pack_stats((RHO_ERR, CHECKSUM, N_OUT))
 
     @ti.kernel
     def _advance_verlet(self, dt: float, eps_xsph: float, euler: ti.i32):
         """The one-pass Verlet scheme (physics.md 3.7; integrator.py): per particle, no neighbour loop."""
         self.first_out[None] = self.n
+        self._reset_stats((RHO_ERR, CHECKSUM, N_OUT))
         for a in range(self.nf):
             dt_, eps = dt, eps_xsph
             va, acc, D = self.v[a], self.acc[a], self.drho[a]
@@ -471,21 +478,33 @@ class Simulation:
             self.v_n[a] = va1
             self.v_prev_n[a], self.rho_prev_n[a] = va, self.rho[a]
             self._write_next(a, x1, va1, rho1)
+        self._pack_stats((RHO_ERR, CHECKSUM, N_OUT))
 
     @ti.func
     def _write_next(self, a, x1, va1, rho1):
         """Step n+1 of particle a into the *_n buffers, with the reductions of the divergence check."""
         self.x_n[a], self.rho_n[a] = x1, rho1
         self.m_n[a], self.kind_n[a], self.pid_n[a] = self.m[a], self.kind[a], self.pid[a]
-        ti.atomic_max(self.stats[RHO_ERR], ti.abs(rho1 / self.rho0 - 1.0))
-        self.stats[CHECKSUM] += x1.sum() + va1.sum() + rho1 / self.rho0
+        ti.atomic_max(self.red[RHO_ERR][None], ti.abs(rho1 / self.rho0 - 1.0))
+        self.red[CHECKSUM][None] += x1.sum() + va1.sum() + rho1 / self.rho0
         out = False
         for k in ti.static(range(self.dim)):
             if ti.static(not self.periodic[k]):
                 out = out or x1[k] < self.box_lo[k] or x1[k] >= self.box_hi[k]
         if out:
-            self.stats[N_OUT] += 1.0
+            self.red[N_OUT][None] += 1.0
             ti.atomic_min(self.first_out[None], a)
+
+    @ti.func
+    def _reset_stats(self, slots: ti.template()):
+        for k in ti.static(slots):
+            self.red[k][None] = 0.0
+
+    @ti.func
+    def _pack_stats(self, slots: ti.template()):
+        """Copy the 0-D reductions into `stats` (a serial task at the end of the kernel)."""
+        for k in ti.static(slots):
+            self.stats[k] = self.red[k][None]
 
     # ------------------------------------------------------------ stepping
     def step(self, dt_max=None) -> float:
