@@ -5,8 +5,10 @@ reach = 2: cells of h and a 5-cell stencil, which scans 25 h^2 instead of 36 h^2
 in 2D and 125 h^3 instead of 216 h^3 in 3D for the same neighbours).
 Particles are binned into cells, counted, prefix-summed and scattered so that
 the particles of cell c sit at [start[c], start[c+1]). Linear cell index runs
-x-fastest, so on a non-periodic x axis the cells of one stencil row are one
-contiguous range: a 2D search scans 2 reach + 1 ranges, 3D (2 reach + 1)^2.
+x-fastest, so the cells of one stencil row are one contiguous range: a 2D search
+scans 2 reach + 1 ranges, 3D (2 reach + 1)^2. On a periodic x axis a row that
+crosses the periodic face splits in two, so each row is two segments there, the
+second empty away from the face (in 3D with reach 2: 50 segments instead of 125 cells).
 A grid indexes one block of particles, [offset, offset + n): the solver keeps one
 grid for the fluid, rebuilt every step, and one for the fixed walls, built once.
 Cost is linear in N. On the CPU the scatter runs serially, which keeps the
@@ -61,11 +63,12 @@ class NeighbourGrid:
         self.capacity = max(capacity, 1)
         self.offset = offset  # index of this grid's first particle in the particle arrays
         self.serial_scatter = serial_scatter
-        # x non-periodic: width^(dim-1) row ranges of width cells; x periodic: width^dim single cells
-        self.n_segments = self.width ** (dim - 1) if not self.periodic[0] else self.width**dim
+        # width^(dim-1) row ranges of width cells; x periodic: each row as its part inside [0, n) and its
+        # wrapped part across the periodic face (empty unless the row crosses it)
+        self.row_parts = 2 if self.periodic[0] else 1
+        self.n_segments = self.width ** (dim - 1) * self.row_parts
         self.n_blocks = (self.n_cells + SCAN_BLOCK - 1) // SCAN_BLOCK
         self.block_start = ti.field(ti.i32, self.n_blocks + 1)
-        self.seg_first_axis = 0 if self.periodic[0] else 1  # axes enumerated per segment
         self.cell_start = ti.field(ti.i32, self.n_cells + 1)
         self.cell_count = ti.field(ti.i32, self.n_cells)
         self.cell_fill = ti.field(ti.i32, self.n_cells)
@@ -103,8 +106,8 @@ class NeighbourGrid:
         """Linear cell range [l0, l1] of stencil segment s around cell c; ok is False outside the domain."""
         cc = c
         ok = True
-        rest = s
-        for k in ti.static(range(self.seg_first_axis, self.dim)):
+        rest = s // self.row_parts
+        for k in ti.static(range(1, self.dim)):
             ck = c[k] + rest % self.width - self.reach
             rest = rest // self.width
             if ti.static(self.periodic[k]):
@@ -112,15 +115,21 @@ class NeighbourGrid:
             else:
                 ok = ok and 0 <= ck < self.n_axis[k]
             cc[k] = ck
-        l0, l1 = 0, 0
+        nx = self.n_axis[0]
+        x0, x1 = ti.max(c[0] - self.reach, 0), ti.min(c[0] + self.reach, nx - 1)
         if ti.static(self.periodic[0]):
-            l0 = self.linear(cc)
-            l1 = l0
-        else:
-            cc[0] = ti.max(c[0] - self.reach, 0)
-            l0 = self.linear(cc)
-            cc[0] = ti.min(c[0] + self.reach, self.n_axis[0] - 1)
-            l1 = self.linear(cc)
+            if s % 2 == 1:  # the wrapped part (nx >= width, so it never overlaps the first)
+                lo, hi = c[0] - self.reach, c[0] + self.reach
+                x0, x1 = 1, 0
+                if lo < 0:
+                    x0, x1 = nx + lo, nx - 1
+                elif hi > nx - 1:
+                    x0, x1 = 0, hi - nx
+                ok = ok and x0 <= x1
+        cc[0] = x0
+        l0 = self.linear(cc)
+        cc[0] = x1
+        l1 = self.linear(cc)
         return ok, l0, l1
 
     @ti.func

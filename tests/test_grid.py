@@ -38,6 +38,25 @@ def test_neighbours_equal_brute_force(dim, periodic):
     assert sum(len(a) for a in got) > 5 * len(got)  # a dense enough test
 
 
+@pytest.mark.parametrize("dim,reach", [(2, 1), (2, 2), (3, 1), (3, 2)])
+def test_neighbours_on_a_short_periodic_x_axis_equal_brute_force(dim, reach):
+    """x periodic and only 3 (reach 1) or 6 (reach 2) cells long: every stencil row crosses the periodic
+    face, and its two parts (grid.py) must cover the row exactly once."""
+    sc = _random_scene(dim, (True,) + (False,) * (dim - 1), n=500 if dim == 3 else 300, seed=3)
+    L = np.array(sc.box_hi)
+    L[0] = 0.08  # 3 cells of 2h
+    rng = np.random.default_rng(4)
+    x = rng.uniform(0, 1, (len(sc.x), dim)) * L
+    sc = Scene(name="short", dim=dim, dx=sc.dx, h=sc.h, x=x, v=np.zeros_like(x), rho=sc.rho, kind=sc.kind,
+               box_lo=sc.box_lo, box_hi=tuple(L), periodic=sc.periodic, body_force=sc.body_force, c0=sc.c0)
+    sim = Simulation(sc, Params(method="sph"), grid_reach=reach)
+    assert sim.fgrid.n_axis[0] == 3 * reach
+    got = sim.neighbour_lists()
+    ref = _brute(sim.snapshot().x.astype(np.float64), L, sc.periodic, 2 * sc.h)
+    assert all(np.array_equal(a, b) for a, b in zip(got, ref))
+    assert sum(len(a) for a in got) > 5 * len(got)
+
+
 def test_particles_crossing_periodic_face_keep_their_neighbours():
     """A lattice drifting at uniform velocity: every particle wraps across x = L and y = L,
     count and mass are unchanged and each particle's neighbours equal those of the unwrapped lattice."""
