@@ -19,6 +19,17 @@ per-particle kernel advances
 with the Euler step v^{n+1} = v^n + dt a^n, rho^{n+1} = rho^n + dt D^n every
 VERLET_EULER_EVERY steps (and at the first step, or after a switch) to keep the
 two interleaved solutions together.
+
+The delta-SPH diffusion D_diff (physics.md 4.2) is not leapfrogged: the
+leapfrog of a diffusion term is unconditionally unstable (a periodic box at
+rest with 1e-3 density noise and delta = 0.1 diverged at step 754; the
+subcritical channel after 1,100 steps). It enters lagged, evaluated one step
+back as in leapfrog weather models:
+
+    rho^{n+1} = rho^{n-1} + 2 dt_{n-1} D_diff^{n-1} + 2 dt D_kin^n
+
+which is forward Euler with step 2 dt on each interleaved chain (stable for
+2 dt lambda <= 2). The solver stores rho^n + 2 dt D_diff^n as the next step's rho^{n-1}.
 """
 from __future__ import annotations
 

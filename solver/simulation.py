@@ -128,6 +128,7 @@ class Simulation:
         self.p = ti.field(real, N)
         self.acc = vec.field(shape=N)
         self.drho = ti.field(real, N)
+        self.drho_diff = ti.field(real, N)  # the delta-SPH part of drho (Verlet: applied lagged, see integrator.py)
         self.xs = vec.field(shape=N)  # XSPH correction of the one-pass scheme
         self.nu_t = ti.field(real, N)
         self.tau_r2 = mat.field(shape=N)  # T / rho^2 of the SPS stress (present)
@@ -397,6 +398,8 @@ class Simulation:
             if dv != 0:
                 acc += va * D * inv_rho_a  # -v (div v), paper eq. 13 (physics.md 3.4)
             self.drho[a] = D + D_diff
+            if ti.static(one_pass & WITH_DELTA):
+                self.drho_diff[a] = D_diff
             if ti.static(one_pass & WITH_GRAD):
                 self.grad_v_n[a] = G
             if ti.static(one_pass & WITH_XSPH):
@@ -461,14 +464,19 @@ class Simulation:
         self._pack_stats((RHO_ERR, CHECKSUM, N_OUT))
 
     @ti.kernel
-    def _advance_verlet(self, dt: float, eps_xsph: float, euler: ti.i32):
-        """The one-pass Verlet scheme (physics.md 3.7; integrator.py): per particle, no neighbour loop."""
+    def _advance_verlet(self, dt: float, eps_xsph: float, euler: ti.i32, with_delta: ti.i32):
+        """The one-pass Verlet scheme (physics.md 3.7; integrator.py): per particle, no neighbour loop.
+        The delta-SPH diffusion enters lagged (integrator.py): rho_prev of the next step is rho^n + 2 dt D_diff^n."""
         self.first_out[None] = self.n
         self._reset_stats((RHO_ERR, CHECKSUM, N_OUT))
         for a in range(self.nf):
-            dt_, eps = dt, eps_xsph
+            dt_, eps, wd = dt, eps_xsph, with_delta
             va, acc, D = self.v[a], self.acc[a], self.drho[a]
-            va1, rho1 = self.v_prev[a] + 2.0 * dt_ * acc, self.rho_prev[a] + 2.0 * dt_ * D
+            D_diff = 0.0
+            if wd != 0:
+                D_diff = self.drho_diff[a]
+            # leapfrog on the kinematic rate; rho_prev already holds the lagged diffusion of step n-1
+            va1, rho1 = self.v_prev[a] + 2.0 * dt_ * acc, self.rho_prev[a] + 2.0 * dt_ * (D - D_diff)
             if euler != 0:
                 va1, rho1 = va + dt_ * acc, self.rho[a] + dt_ * D
             xs = ti.Vector.zero(float, self.dim)
@@ -476,7 +484,7 @@ class Simulation:
                 xs = self.xs[a]
             x1 = self.fgrid.wrap(self.x[a] + dt_ * (va + eps * xs) + 0.5 * dt_ * dt_ * acc)
             self.v_n[a] = va1
-            self.v_prev_n[a], self.rho_prev_n[a] = va, self.rho[a]
+            self.v_prev_n[a], self.rho_prev_n[a] = va, self.rho[a] + 2.0 * dt_ * D_diff
             self._write_next(a, x1, va1, rho1)
         self._pack_stats((RHO_ERR, CHECKSUM, N_OUT))
 
@@ -534,7 +542,8 @@ class Simulation:
             dt = min(dt, dt_max)
         if c["one_pass"]:
             euler = self.verlet_steps % VERLET_EULER_EVERY == 0
-            self._timed("update", self._advance_verlet, dt, c["eps_xsph"], 1 if euler else 0)
+            self._timed("update", self._advance_verlet, dt, c["eps_xsph"], 1 if euler else 0,
+                        1 if c["one_pass"] & WITH_DELTA else 0)
             self.verlet_steps = 1 if euler else self.verlet_steps + 1
             self.grad_valid = bool(c["one_pass"] & WITH_GRAD)
         else:

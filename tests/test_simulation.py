@@ -300,7 +300,7 @@ def test_verlet_switch_to_present_uses_a_fresh_gradient():
 
 def test_verlet_state_round_trip_is_bit_identical():
     """state()/load_state() carry step n-1 and the Euler counter: a resumed Verlet run equals the uninterrupted one."""
-    p = dict(method="present", integrator="verlet", visc_mult=100.0)
+    p = dict(method="present", integrator="verlet", visc_mult=100.0, delta_sph=0.1)  # rho_prev carries the lagged diffusion
     a = Simulation(random_box(), Params(**p))
     for _ in range(25):
         a.step()
@@ -313,3 +313,19 @@ def test_verlet_state_round_trip_is_bit_identical():
         b.step()
     np.testing.assert_array_equal(a.state()["x"], b.state()["x"])
     np.testing.assert_array_equal(a.state()["v"], b.state()["v"])
+
+
+def test_verlet_with_delta_sph_damps_density_noise_like_symplectic():
+    """integrator.py: leapfrogging the delta-SPH diffusion is unstable (this box diverged at step 754); lagged,
+    it damps 1e-3 density noise in a periodic box at rest as the symplectic scheme does (both 1.9e-4 after
+    250 steps, 2.6e-5 after 2,000)."""
+    err = {}
+    for integrator in ("symplectic", "verlet"):
+        sc = scene.periodic_box((40, 40), dx=0.01)
+        sc.rho[:] = 1000.0 * (1 + 1e-3 * np.random.default_rng(0).standard_normal(len(sc.rho)))
+        sim = Simulation(sc, Params(method="sph", visc_mult=1.0, delta_sph=0.1, integrator=integrator))
+        for _ in range(1000):
+            sim.step()
+        err[integrator] = np.abs(sim.snapshot().rho / 1000.0 - 1).max()
+    assert err["verlet"] < 2e-4 and err["symplectic"] < 2e-4
+    assert abs(err["verlet"] / err["symplectic"] - 1) < 0.2
