@@ -191,7 +191,8 @@ class ParticleView:
         self.col = ti.Vector.field(3, ti.f32, shape=max(self.nf, 1))
         self.wall_pos = ti.Vector.field(self.dim, ti.f32, shape=max(self.nw, 1))
         self.wall_col = ti.Vector.field(3, ti.f32, shape=max(self.nw, 1))
-        self.stats = ti.field(ti.f32, shape=2)  # fluid min, max of the shown field
+        # fluid min, max of the shown field: 0-D fields, whose atomics Taichi keeps thread-local
+        self.val_min, self.val_max = ti.field(ti.f32, shape=()), ti.field(ti.f32, shape=())
         if lay is not None:
             self.map = (float(lay["view_lo"][0]), float(lay["view_lo"][1]), float(lay["scale"] / lay["W"]),
                         float(lay["scale"] / lay["H"]), float(lay["offset"][0] / lay["W"]),
@@ -209,8 +210,7 @@ class ParticleView:
                     float(max(hi - lo, 1e-30)), cs_delta2, *self.map)
 
     def fluid_range(self):
-        a = self.stats.to_numpy()
-        return float(a[0]), float(a[1])
+        return float(self.val_min[None]), float(self.val_max[None])
 
     @ti.func
     def _place(self, xi, lx, ly, sx, sy, ox, oy):
@@ -237,8 +237,8 @@ class ParticleView:
                kind: ti.template(), pid: ti.template(), grad_v: ti.template(), fid: ti.i32, lo: ti.f32,
                span: ti.f32, cs_delta2: ti.f32, lx: ti.f32, ly: ti.f32, sx: ti.f32, sy: ti.f32, ox: ti.f32,
                oy: ti.f32):
-        self.stats[0] = 3.0e38
-        self.stats[1] = -3.0e38
+        self.val_min[None] = 3.0e38
+        self.val_max[None] = -3.0e38
         for i in range(self.n):
             if kind[i] == FLUID:
                 j = self.slot[pid[i]]
@@ -253,8 +253,8 @@ class ParticleView:
                 else:
                     nu_t, _T = terms.smagorinsky(grad_v[i], cs_delta2, rho[i])
                     val = ti.cast(nu_t, ti.f32)
-                ti.atomic_min(self.stats[0], val)
-                ti.atomic_max(self.stats[1], val)
+                ti.atomic_min(self.val_min[None], val)
+                ti.atomic_max(self.val_max[None], val)
                 t = ti.min(ti.max((val - lo) / span, 0.0), 1.0)
                 if val != val:
                     t = 0.0

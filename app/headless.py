@@ -163,7 +163,7 @@ class HeadlessRun:
             "compile_time_s": sim.compile_time,
             "step_time_s": self.step_wall,
             "particle_steps_per_s": sim.n_fluid * steps_timed / step_wall if steps_timed > 0 else None,
-            "wall_s_per_sim_s": wall / max(sim.t - self.t_start, 1e-12),
+            "wall_s_per_sim_s": wall / (sim.t - self.t_start) if sim.t > self.t_start else None,
             "render_time_s": self.render_time,
             "render_fraction": self.render_time / max(wall, 1e-9),
             "frames": self.frames_written,
@@ -240,6 +240,7 @@ class HeadlessRun:
                     k += 1
                 if j < len(snap_times) and abs(snap_times[j] - t_next) <= eps:
                     self._snapshot(f"snap_{j:05d}", snap)
+                    self._run_json("running")  # a run killed outright still says how far it got
                     j += 1
         except DivergenceError as e:
             progress.close()

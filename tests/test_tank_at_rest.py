@@ -17,6 +17,13 @@ these two at 1 s).
 With delta-SPH at 0.1 (physics.md 4.2, an option) the burst still comes, but it is damped:
 - present: 1.7 % at 0.5 s, 0.98 % at 1 s, 0.79 % at 2 s, so it meets the no-growth rule;
 - xsph: 0.92 % at 0.5 s, 1.26 % at 1 s, 0.46 % at 2 s: its burst comes later (0.7 s), so it still does not.
+The burst is a lattice instability whose timing scales with the resolution. Measured with the defaults
+(no delta-SPH) at finer dx, 1 thread, to 1.1 s:
+- xsph at dx = 6 mm: 1.52 % at 0.5 s, 0.95 % at 1 s (no growth), but bottom pressure 3.1 % high over 0.5-1 s;
+  at dx = 4 mm (physics.md 5.1's dx): burst peak 1.49 % at 0.4 s, 1.22 % at 0.5 s, 0.47 % at 1 s, pressure 2.3 % high.
+- present at dx = 4 mm: 2.17 % at 0.5 s, 2.54 % at 1 s: still growing (physics.md 5.1: 2.3 %).
+So no dx holds all of the issue's rules for xsph at once, and present needs delta-SPH; these runs are too slow
+for the suite (37 s and 3 min a method) and stay here as the record.
 """
 import numpy as np
 import pytest
