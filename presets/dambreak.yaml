@@ -11,13 +11,13 @@ scene:
   width_particles: 4     # 3D only
   across: walls          # 3D only
 physics:
-  method: sph            # sph | xsph | present. present diverges after the far-wall impact at this dx (README)
+  method: sph            # sph | xsph | present. present diverges after the far-wall impact unless delta_sph > 0 (README)
   cs: 0.1                # Smagorinsky constant (physics.md 3.5)
   delta: h               # filter width Delta: h or dx
   visc_mult: null        # null: the method's default (sph, xsph: 100; present: 1)
   xsph_eps: 0.5          # XSPH epsilon (Monaghan 1994)
   div_v_term: true       # the present method's -v (div v) term (paper eq. 13)
-  delta_sph: 0.0          # delta-SPH density diffusion (physics.md 4.2): 0 = off, 0.1 usual
+  delta_sph: 0.0         # delta-SPH density diffusion (physics.md 4.2), off as in the paper; 0.1 lets present and sph at 1 x water finish
   integrator: symplectic   # physics.md 3.7: symplectic (two pair passes) or verlet (one)
   c0: null               # null: 10 max(U_max, sqrt(g H)), U_max = sqrt(2 g H0) (physics.md 3.2)
   g: 9.81
