@@ -137,7 +137,7 @@ class Simulation:
         self.v_ghost = vec.field(shape=N)
         self.stats = ti.field(real, N_STATS)  # the reductions, packed for one read per phase
         # one 0-D field per reduction: Taichi keeps an atomic on a 0-D field in thread-local storage, while
-        # atomics on slots of one vector field contend across threads (2 threads: a light loop 15 -> 35 ms)
+        # atomics on slots of one vector field contend across threads (2 threads: a light loop took 35 ms, not 15)
         self.red = {k: ti.field(real, ()) for k in (A_MAX, V_MAX, NU_MAX, RHO_ERR, CHECKSUM, N_OUT)}
         self.wall_wet = ti.field(ti.i32, self.wgrid.n_cells)  # 1 where a wall cell had fluid near last prepass
         self.wall_cells = ti.field(ti.i32, max(self.nw, 1))  # the non-empty wall cells (built once)
