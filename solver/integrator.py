@@ -23,7 +23,7 @@ two interleaved solutions together.
 The delta-SPH diffusion D_diff (physics.md 4.2) is not leapfrogged: the
 leapfrog of a diffusion term is unconditionally unstable (a periodic box at
 rest with 1e-3 density noise and delta = 0.1 diverged at step 754; the
-subcritical channel after 1,100 steps). It enters lagged, evaluated one step
+subcritical channel 1,360 - 1,400 steps after a switch). It enters lagged, evaluated one step
 back as in leapfrog weather models:
 
     rho^{n+1} = rho^{n-1} + 2 dt_{n-1} D_diff^{n-1} + 2 dt D_kin^n

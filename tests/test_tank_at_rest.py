@@ -23,7 +23,8 @@ The burst is a lattice instability whose timing scales with the resolution. Meas
   at dx = 4 mm (physics.md 5.1's dx): burst peak 1.49 % at 0.4 s, 1.22 % at 0.5 s, 0.47 % at 1 s, pressure 2.3 % high.
 - present at dx = 4 mm: 2.17 % at 0.5 s, 2.54 % at 1 s: still growing (physics.md 5.1: 2.3 %).
 So no dx holds all of the issue's rules for xsph at once, and present needs delta-SPH; these runs are too slow
-for the suite (37 s and 3 min a method) and stay here as the record.
+for the suite (37 s for one method to 1.1 s at 6 mm; 4 mm has 4 x the particles and 2 x the steps) and stay
+here as the record. Speeds here are samples at 0.5 s and 1 s, not the test's windowed means.
 """
 import numpy as np
 import pytest
