@@ -203,7 +203,7 @@ class Simulation:
         self.acc.fill(0.0)
         if self.nw > 0:
             self.wgrid.build(self.x_n, self.nw)
-            self._gather(self.wgrid.perm, self.nf, self.nw)
+            self._gather(self.wgrid.perm, self.nf, self.nw, False)  # walls: no Verlet state
             cells = np.flatnonzero(np.diff(self.wgrid.cell_start.to_numpy()) > 0).astype(np.int32)
             self.wall_cells.from_numpy(np.pad(cells, (0, self.wall_cells.shape[0] - len(cells))))
             self.n_wall_cells = len(cells)
@@ -228,11 +228,14 @@ class Simulation:
 
     def _sort(self):
         self.fgrid.build(self.x_n, self.nf)
-        self._gather(self.fgrid.perm, 0, self.nf)
+        # step n-1 travels only when a Verlet step can read it (symplectic steps reset verlet_steps to 0,
+        # and a Verlet step after them is an Euler step)
+        with_prev = self.params.integrator == "verlet" or self.verlet_steps > 0
+        self._gather(self.fgrid.perm, 0, self.nf, with_prev)
         self._fluid_box()
 
     @ti.kernel
-    def _gather(self, perm: ti.template(), base: ti.i32, n: ti.i32):
+    def _gather(self, perm: ti.template(), base: ti.i32, n: ti.i32, with_prev: ti.template()):
         for k in range(n):
             i, j = base + k, perm[k]
             self.x[i] = self.x_n[j]
@@ -242,8 +245,9 @@ class Simulation:
             self.m[i] = self.m_n[j]
             self.kind[i] = self.kind_n[j]
             self.pid[i] = self.pid_n[j]
-            self.v_prev[i] = self.v_prev_n[j]
-            self.rho_prev[i] = self.rho_prev_n[j]
+            if ti.static(with_prev):
+                self.v_prev[i] = self.v_prev_n[j]
+                self.rho_prev[i] = self.rho_prev_n[j]
             self.p[i] = eos.pressure(self.rho[i], self.rho0, self.B)  # eq. 16 (walls: overwritten in _prepass)
 
     @ti.kernel

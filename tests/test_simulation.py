@@ -329,3 +329,22 @@ def test_verlet_with_delta_sph_damps_density_noise_like_symplectic():
         err[integrator] = np.abs(sim.snapshot().rho / 1000.0 - 1).max()
     assert err["verlet"] < 2e-4 and err["symplectic"] < 2e-4
     assert abs(err["verlet"] / err["symplectic"] - 1) < 0.2
+
+
+def test_verlet_state_loaded_into_a_symplectic_run_then_switched_resumes_exactly():
+    """_sort skips step n-1 while no Verlet step can read it; a Verlet state loaded with symplectic
+    parameters and switched to Verlet before its first step must still carry it (bit-identical)."""
+    p = dict(method="sph", visc_mult=100.0, delta_sph=0.1)
+    a = Simulation(random_box(), Params(**p, integrator="verlet"))
+    for _ in range(25):
+        a.step()
+    st = a.state()
+    for _ in range(10):
+        a.step()
+    b = Simulation(random_box(), Params(**p, integrator="symplectic"))
+    b.load_state(st)
+    b.params.integrator = "verlet"
+    for _ in range(10):
+        b.step()
+    np.testing.assert_array_equal(a.state()["x"], b.state()["x"])
+    np.testing.assert_array_equal(a.state()["v"], b.state()["v"])
