@@ -10,10 +10,12 @@ results are DIR/<bench>.csv and DIR/<bench>.png.
 
 speed: particle-steps per second (fluid particles x steps / wall seconds, the first
 step and its JIT compile excluded) and wall seconds per simulated second against the
-fluid particle count, per method. 2D: the dam break developed with sph to t = 0.4 s
-(past the far-wall impact) at dx = 2.92 mm (5k fluid particles), split 2 x 2 per level
-for 20k, 80k and 320k (developed-flow geometry without simulating each size to 0.4 s).
-3D: the column periodic across, 12 particles across, from t = 0 after warm-up steps.
+fluid particle count, per method, at the sizes issue 2 asks for. 2D: the dam break
+developed with sph to t = 0.4 s (past the far-wall impact) at dx = a/71 = 2.06 mm (10k
+fluid particles), split 2 x 2 per level for 40k and 161k (developed-flow geometry without
+simulating each size to 0.4 s). 3D: the column periodic across, 12 particles across, about
+10k, 50k and 150k, from t = 0 after warm-up steps. Each cell times REPEATS runs of its
+steps back to back and keeps the median (and the spread: a shared VM varies by 1.5 x).
 Also the Taichi compile time cold (empty offline cache, a fresh process) and warm,
 and the cost per phase (prepass, forces, update, sort, rendering) at one size.
 """
@@ -37,12 +39,14 @@ from solver.errors import ConfigError
 
 METHODS = ("sph", "xsph", "present")
 SPEED_COLUMNS = ["dim", "method", "integrator", "n_fluid", "n_total", "steps", "wall_s", "particle_steps_per_s",
-                 "wall_s_per_sim_s", "developed", "threads"]
+                 "wall_s_per_sim_s", "developed", "threads", "repeats", "particle_steps_per_s_min",
+                 "particle_steps_per_s_max"]
 ACCURACY_COLUMNS = ["method", "dx", "n_fluid", "status", "t_end", "wall_s", "steps", "rms_Z", "shift_T",
                     "rms_Z_shifted", "rms_H"]
 STABILITY_COLUMNS = ["method", "visc_mult", "dx", "n_fluid", "status", "t_reached", "reason",
                      "max_density_error", "wall_s", "steps"]
-DEV_DX, DEV_T = 0.00292, 0.4
+DEV_DX, DEV_T = 0.146 / 71, 0.4  # 71 x 142 = 10,082 fluid particles
+REPEATS = 3  # timed runs per speed cell (the median is reported)
 
 
 # ---------------------------------------------------------------- cells and files
@@ -112,7 +116,7 @@ def _developed_2d(levels, cache: Path):
     """The developed dam break at DEV_DX and its 2 x 2 splits (level k: 4^k times the particles)."""
     from solver import Params, Simulation, scene
     from solver.scene import FLUID, Scene
-    f = cache / f"developed_dx{DEV_DX}_t{DEV_T}.npz"
+    f = cache / f"developed_dx{DEV_DX:.6g}_t{DEV_T}.npz"
     if f.exists():
         z = np.load(f)
         x, v, rho = z["x"], z["v"], z["rho"]
@@ -149,7 +153,8 @@ def _scene_3d(n_target: int):
     return scene.dam_break(float(dx), dim=3, width_particles=across, across="periodic")
 
 
-def _measure(sc, method, steps, warmup, developed, threads, profile=False, integrator="symplectic") -> dict:
+def _measure(sc, method, steps, warmup, developed, threads, profile=False, integrator="symplectic",
+             repeats: int = 1) -> dict:
     from solver import Params, Simulation
     sim = Simulation(sc, Params(method=method, integrator=integrator))
     sim.profile = profile
@@ -160,15 +165,23 @@ def _measure(sc, method, steps, warmup, developed, threads, profile=False, integ
         sim.step()
     for k in sim.phase_time:
         sim.phase_time[k] = 0.0
-    ts = sim.t
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        sim.step()
-    wall = time.perf_counter() - t0
+    walls, spans = [], []
+    for _ in range(repeats):
+        ts = sim.t
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            sim.step()
+        walls.append(time.perf_counter() - t0)
+        spans.append(sim.t - ts)
+    k = int(np.argsort(walls)[len(walls) // 2])  # the median run
+    wall = walls[k]
     return {"dim": sc.dim, "method": method, "integrator": integrator, "n_fluid": sc.n_fluid, "n_total": sc.n, "steps": steps,
             "wall_s": wall, "particle_steps_per_s": sc.n_fluid * steps / wall,
-            "wall_s_per_sim_s": wall / (sim.t - ts), "first_step_s": first, "developed": developed,
-            "threads": threads, "phase_ms": {k: 1e3 * v / steps for k, v in sim.phase_time.items()}}
+            "wall_s_per_sim_s": wall / spans[k], "first_step_s": first, "developed": developed,
+            "threads": threads, "repeats": repeats,
+            "particle_steps_per_s_min": sc.n_fluid * steps / max(walls),
+            "particle_steps_per_s_max": sc.n_fluid * steps / min(walls),
+            "phase_ms": {k: 1e3 * v / (steps * repeats) for k, v in sim.phase_time.items()}}
 
 
 COMPILE_SNIPPET = """
@@ -210,29 +223,30 @@ def bench_speed(out: Path, quick: bool, methods, threads, fresh: bool, quiet: bo
     cells = Cells(out, fresh)
     cache = out / "cells"
     rows = []
-    levels = [] if 2 not in dims else [0] if quick else [0, 1, 2, 3]
+    levels = [] if 2 not in dims else [0] if quick else [0, 1, 2]
     tag = "" if integrator == "symplectic" else f"_{integrator}"  # symplectic cells keep their old names
-    steps2d = {0: 200, 1: 100, 2: 40, 3: 12}
+    steps2d = {0: 150, 1: 50, 2: 15}  # x REPEATS: about 1 s a run on 2 threads
     if quick:  # the column at rest at the paper's dx: no 0.4 s development
         from solver import scene
         scenes2d = [scene.dam_break(0.0073)]
     else:
         scenes2d = _developed_2d(levels, cache)
-    sizes3d = [] if quick or 3 not in dims else [10_000, 40_000, 150_000]
+    sizes3d = [] if quick or 3 not in dims else [10_000, 50_000, 150_000]
     for sc, lev in zip(scenes2d, levels):
         for m in methods:
             name = f"speed_2d_{sc.n_fluid}_{m}_t{threads}{tag}"
             rec = cells.get(name) or cells.put(name, _measure(sc, m, 20 if quick else steps2d[lev], 0,
-                                                               not quick, threads, integrator=integrator))
+                                                               not quick, threads, integrator=integrator,
+                                                               repeats=1 if quick else REPEATS))
             rows.append(rec)
             _say(quiet, f"speed 2D {m:8s} {integrator} N = {rec['n_fluid']:7d}: {rec['particle_steps_per_s'] / 1e6:.2f} M/s")
     for n3 in sizes3d:
         sc = _scene_3d(n3)
         for m in methods:
             name = f"speed_3d_{sc.n_fluid}_{m}_t{threads}{tag}"
-            steps = max(5, int(4e6 / sc.n_fluid))
+            steps = max(5, int(1.5e6 / sc.n_fluid))
             rec = cells.get(name) or cells.put(name, _measure(sc, m, steps, 20, False, threads,
-                                                               integrator=integrator))
+                                                               integrator=integrator, repeats=REPEATS))
             rows.append(rec)
             _say(quiet, f"speed 3D {m:8s} {integrator} N = {rec['n_fluid']:7d}: {rec['particle_steps_per_s'] / 1e6:.2f} M/s")
     # cost per phase at one size, rendering included
