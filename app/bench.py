@@ -179,6 +179,7 @@ def _measure(sc, method, steps, warmup, developed, threads, profile=False, integ
             "wall_s": wall, "particle_steps_per_s": sc.n_fluid * steps / wall,
             "wall_s_per_sim_s": wall / spans[k], "first_step_s": first, "developed": developed,
             "threads": threads, "repeats": repeats,
+            "particle_steps_per_s_runs": [sc.n_fluid * steps / w for w in walls],
             "particle_steps_per_s_min": sc.n_fluid * steps / max(walls),
             "particle_steps_per_s_max": sc.n_fluid * steps / min(walls),
             "phase_ms": {k: 1e3 * v / (steps * repeats) for k, v in sim.phase_time.items()}}

@@ -50,3 +50,18 @@ def test_bad_bench_input(capsys):
     assert bench.main_bench(["speed", "--quick", "--dims", "4", "--out", "/tmp/never"]) == 2
     err = capsys.readouterr().err
     assert "--dims = '4'" in err and "2, 3 or 2,3" in err and err.count("\n") == 1
+
+
+def test_speed_cell_reports_the_median_of_its_runs():
+    """A speed cell times REPEATS runs back to back: the reported rate is the middle one, inside its range,
+    and each run advances the simulation (the runs are consecutive steps, not the same steps again)."""
+    from solver import scene
+    sc = scene.dam_break(0.0146)
+    rec = bench._measure(sc, "sph", 6, 0, False, None, repeats=3)
+    lo, mid, hi = rec["particle_steps_per_s_min"], rec["particle_steps_per_s"], rec["particle_steps_per_s_max"]
+    runs = rec["particle_steps_per_s_runs"]
+    assert rec["repeats"] == 3 and len(runs) == 3
+    assert mid == sorted(runs)[1] and lo == min(runs) and hi == max(runs)
+    assert mid == sc.n_fluid * rec["steps"] / rec["wall_s"]
+    assert rec["wall_s_per_sim_s"] > 0
+    assert sum(rec["phase_ms"].values()) > 0  # per step, over all 18 timed steps
