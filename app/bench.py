@@ -15,7 +15,7 @@ developed with sph to t = 0.4 s (past the far-wall impact) at dx = a/71 = 2.06 m
 fluid particles), split 2 x 2 per level for 40k and 161k (developed-flow geometry without
 simulating each size to 0.4 s). 3D: the column periodic across, 12 particles across, about
 10k, 50k and 150k, from t = 0 after warm-up steps. Each cell times REPEATS runs of its
-steps back to back and keeps the median (and the spread: a shared VM varies by 1.5 x).
+steps back to back and keeps the median and the range (this shared VM varied 1.8 x within an hour).
 Also the Taichi compile time cold (empty offline cache, a fresh process) and warm,
 and the cost per phase (prepass, forces, update, sort, rendering) at one size.
 """
