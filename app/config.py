@@ -19,6 +19,7 @@ import yaml
 from solver import scene as scenes
 from solver.errors import ConfigError
 from solver.params import INTEGRATORS, METHODS, Params
+from solver.settle import settle
 
 
 @dataclass(frozen=True)
@@ -61,6 +62,8 @@ CASE_SCENE = {
     "tank_at_rest": {
         "depth": Key(float, 0.292, "a depth > 0 in metres", _pos),
         "tank_length": Key(float, 0.584, "a length > 0 in metres", _pos),
+        # solver/settle.py: sph at 100 x viscosity for this long, then v = 0, before t = 0 (0: the lattice)
+        "settle_time": Key(float, 0.0, "a settling time >= 0 in seconds (0: start from the lattice)", _nonneg),
     },
     "open_channel": {  # physics.md 5.3; solver.scene.open_channel
         "depth": Key(float, 0.229, "a depth H > 0 in metres", _pos),
@@ -286,7 +289,9 @@ def _suggest(word, options) -> str:
     return f" (did you mean '{close[0]}'?)" if close else ""
 
 
-def build_scene(cfg: dict) -> scenes.Scene:
+def build_scene(cfg: dict, settle_callback=None, settled: bool = True) -> scenes.Scene:
+    """The scene of a resolved config. A tank with settle_time > 0 is settled first (Taichi must be initialised;
+    settle_callback(sim) after every settling step) unless settled is False (a resumed run restores its state)."""
     s, ph = cfg["scene"], cfg["physics"]
     common = dict(dx=s["dx"], h_factor=s["h_factor"], dim=s["dim"], width_particles=s["width_particles"],
                   c0=ph["c0"], g=ph["g"], rho0=ph["rho0"], nu=ph["nu"])
@@ -300,6 +305,8 @@ def build_scene(cfg: dict) -> scenes.Scene:
                                  headroom=s["headroom"], fluctuation=s["fluctuation"], seed=s["seed"], **common)
     else:
         sc = scenes.tank_at_rest(depth=s["depth"], length=s["tank_length"], **common)
+        if s["settle_time"] > 0 and settled:
+            sc = settle(sc, s["settle_time"], callback=settle_callback)
     sc.validate()
     return sc
 

@@ -181,7 +181,18 @@ class HeadlessRun:
         cfg = self.cfg
         self.t_wall0 = time.perf_counter()
         backend.use(cfg["run"]["arch"], cfg["run"]["precision"], cfg["run"]["threads"])
-        self.scene = cfgmod.build_scene(cfg)
+        t_settle = cfg["scene"].get("settle_time", 0.0)
+        settling = Progress(t_settle, enabled=not self.quiet and t_settle > 0 and self.resume_from is None,
+                            label="settling")
+        try:
+            self.scene = cfgmod.build_scene(cfg, lambda s: settling.update(s.t, s.step_count),
+                                            settled=self.resume_from is None)
+        except DivergenceError as e:
+            settling.close()
+            print(f"sph-app: settling the scene (scene.settle_time = {t_settle:g} s) {e}; nothing was written",
+                  file=sys.stderr)
+            return EXIT_DIVERGED
+        settling.close()
         self.sim = sim = Simulation(self.scene, cfgmod.build_params(cfg))
         from .render import FrameRenderer
         lo, hi = view_box(self.scene)

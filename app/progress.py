@@ -6,8 +6,9 @@ import time
 
 
 class Progress:
-    def __init__(self, t_end: float, enabled: bool = True, stream=None, min_interval: float = 0.2):
+    def __init__(self, t_end: float, enabled: bool = True, stream=None, min_interval: float = 0.2, label: str = ""):
         self.t_end = t_end
+        self.label = f"{label} " if label else ""
         self.enabled = enabled
         self.stream = stream or sys.stderr
         self.min_interval = min_interval
@@ -34,7 +35,7 @@ class Progress:
         width = 28
         bar = "#" * int(frac * width) + "-" * (width - int(frac * width))
         eta_s = f"{eta:5.0f} s" if eta == eta else "    ? s"
-        line = (f"[{bar}] t = {t:.3f} / {self.t_end:g} s  step {steps}  {rate:7.0f} steps/s  "
+        line = (f"{self.label}[{bar}] t = {t:.3f} / {self.t_end:g} s  step {steps}  {rate:7.0f} steps/s  "
                 f"{done / el:.3g} sim s/s  ETA {eta_s}")
         self.stream.write(("\r" + line) if self.tty else line + "\n")
         self.stream.flush()

@@ -7,8 +7,9 @@ from . import scene
 from .errors import ConfigError, DivergenceError
 from .params import DEFAULT_VISC_MULT, METHODS, Params
 from .scene import FLUID, WALL, WALL_SLIP, Scene
+from .settle import settle
 from .simulation import Simulation, Snapshot
 
 __version__ = "0.1.0"
 __all__ = ["ConfigError", "DivergenceError", "Params", "METHODS", "DEFAULT_VISC_MULT", "Scene", "Simulation",
-           "Snapshot", "scene", "FLUID", "WALL", "WALL_SLIP", "__version__"]
+           "Snapshot", "scene", "settle", "FLUID", "WALL", "WALL_SLIP", "__version__"]

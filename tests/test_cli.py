@@ -15,6 +15,7 @@ import pytest
 
 from app import cli
 from app.metrics import METRIC_COLUMNS
+from solver import scene
 
 ROOT = Path(__file__).resolve().parents[1]
 COARSE = ["--preset", "dambreak", "--dx", "0.0073", "--size", "320x200", "--quiet"]
@@ -152,3 +153,17 @@ class _nullcontext:
 
     def __exit__(self, *a):
         return False
+
+
+def test_settled_tank_run_starts_at_rest_from_the_settled_state(tmp_path, capsys):
+    out = tmp_path / "out"
+    rc = cli.main(["--preset", "tank_at_rest", "--dx", "0.02", "--size", "320x200", "--headless", "--frames",
+                   str(out), "--t-end", "0.02", "--set", "scene.settle_time=0.05"])
+    assert rc == 0
+    assert "settling [" in capsys.readouterr().err  # the settling phase has its own progress bar
+    s0 = np.load(out / "snapshots" / "snap_00000.npz")
+    f = s0["kind"] == 0
+    assert not s0["v"].any()
+    start = scene.tank_at_rest(dx=0.02)
+    assert not np.allclose(s0["x"][f], start.x[start.kind == 0])  # not the lattice
+    assert json.loads((out / "run.json").read_text())["config"]["scene"]["settle_time"] == 0.05

@@ -1,4 +1,5 @@
 """Configuration: presets resolve, overrides apply, every kind of bad input is one clear ConfigError."""
+import numpy as np
 import pytest
 
 from app import config
@@ -78,3 +79,16 @@ def test_user_file_uses_the_schema_and_defaults_show(tmp_path):
     assert cfg["scene"]["depth"] == 0.292 and cfg["physics"]["method"] == "xsph"
     text = config.dump(cfg)
     assert "xsph_eps: 0.5" in text and config.validate(__import__("yaml").safe_load(text)) == cfg
+
+
+def test_tank_settle_time_is_checked_and_settles(tmp_path):
+    with pytest.raises(ConfigError, match=r"^scene.settle_time = -1.0: a settling time >= 0"):
+        config.resolve("tank_at_rest", overrides=["scene.settle_time=-1"])
+    with pytest.raises(ConfigError, match="known key of \\[scene\\]"):  # a tank's key, not the dam break's
+        config.resolve("dambreak", overrides=["scene.settle_time=1"])
+    cfg = config.resolve("tank_at_rest", overrides=["scene.dx=0.02", "scene.settle_time=0.05"])
+    sc = config.build_scene(cfg)
+    assert sc.info["settled_for"] == 0.05 and not sc.v.any()
+    lattice = config.build_scene(cfg, settled=False)
+    f = sc.kind == 0
+    assert "settled_for" not in lattice.info and not np.array_equal(sc.x[f], lattice.x[f])

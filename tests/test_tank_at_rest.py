@@ -13,7 +13,8 @@ The energy budget of sph at 1 x shows where the growth comes from: kinetic energ
 internal energy stays within +-60 mJ of its 238 J. It is the lattice's potential energy released,
 which water's viscosity barely damps, not energy the scheme creates.
 So sph is held to decay, xsph and present to bounded motion (the issue's no-growth rule is not met by
-these two at 1 s).
+these two at 1 s from the lattice). From a settled tank (solver/settle.py: 1 s of sph at 100 x, then v = 0) the
+burst is spent before t = 0: xsph then meets the rule, and present stays flat (test_settled_tank_at_rest).
 With delta-SPH at 0.1 (physics.md 4.2, an option) the burst still comes, but it is damped:
 - present: 1.7 % at 0.5 s, 0.98 % at 1 s, 0.79 % at 2 s, so it meets the no-growth rule;
 - xsph: 0.92 % at 0.5 s, 1.26 % at 1 s, 0.46 % at 2 s: its burst comes later (0.7 s), so it still does not.
@@ -30,13 +31,14 @@ import numpy as np
 import pytest
 
 from solver import Params, Simulation, scene
+from solver.settle import settle
 
 DX = 0.008
 G = 9.81
 
 
-def run_tank(method, visc_mult=None, t_end=1.0, sample=0.01, delta_sph=0.0, integrator="symplectic"):
-    sc = scene.tank_at_rest(DX)
+def run_tank(method, visc_mult=None, t_end=1.0, sample=0.01, delta_sph=0.0, integrator="symplectic", sc=None):
+    sc = scene.tank_at_rest(DX) if sc is None else sc
     sim = Simulation(sc, Params(method=method, visc_mult=visc_mult, delta_sph=delta_sph, integrator=integrator))
     H, L = sc.info["depth"], sc.info["tank_length"]
     rows, worst = [], {"y_min": np.inf, "x_min": np.inf, "x_max": -np.inf}
@@ -98,3 +100,27 @@ def test_ordered_integrator_keeps_an_inviscid_tank():
     rows, worst, H, L = run_tank("sph", visc_mult=1.0, t_end=0.3, sample=0.03)
     assert rows[:, 2].max() < 0.01 * np.sqrt(G * H)
     assert worst["y_min"] > 0
+
+
+@pytest.fixture(scope="module")
+def settled_tank():
+    """The 8 mm tank after 1 s of settling (solver/settle.py: sph at 100 x, then v = 0): the lattice's burst is spent."""
+    return settle(scene.tank_at_rest(DX), 1.0)
+
+
+@pytest.mark.parametrize("method", ["xsph", "present"])
+def test_settled_tank_at_rest(method, settled_tank):
+    """From the settled tank xsph meets the issue's no-growth rule, which it misses from the lattice.
+    present at water's viscosity stays flat, neither decaying nor growing: measured (RMS speed / sqrt(gH),
+    1 s of settling) xsph 0.65 % at 0.5 s, 0.49 % at 1 s; present 0.96 % and 0.98 %. After 1.5 s of
+    settling present gave 0.62 % and 0.60 %, after 2 s 0.37 % and 0.44 %: its ratio wanders about 1."""
+    rows, worst, H, L = run_tank(method, sc=settled_tank)
+    t, p_bottom, rms = rows.T
+    assert abs(p_bottom[t >= 0.5 - 1e-9].mean() / (1000.0 * G * (H - DX / 2)) - 1) < 0.02
+    assert worst["y_min"] > 0 and worst["x_min"] > 0 and worst["x_max"] < L
+    c = np.sqrt(G * H)
+    at_half, at_one = rms[(t > 0.445) & (t < 0.505)].mean(), rms[t > 0.945].mean()
+    if method == "xsph":
+        assert at_one <= at_half and at_one < 0.02 * c
+    else:
+        assert at_one < 1.2 * at_half and at_one < 0.015 * c
