@@ -27,13 +27,14 @@ import numpy as np
 import taichi as ti
 
 from solver import backend, terms
-from solver.errors import ConfigError
+from solver.errors import ConfigError, DivergenceError
 from solver.params import METHODS
 from solver.scene import FLUID, WALL_SLIP
 
 from . import config as cfgmod
 from . import gui_state as gs
-from .headless import view_box
+from .headless import EXIT_DIVERGED, view_box
+from .progress import Progress
 from .render import COLORMAP_POINTS
 
 EXIT_OK, EXIT_NO_WINDOW, EXIT_INTERRUPTED = 0, 2, 130
@@ -816,7 +817,15 @@ def run_gui(cfg: dict, args) -> int:
         why = display_problem()
         if why is not None:
             return _no_window(why, DISPLAY_HINT)
-    scene_obj = cfgmod.build_scene(cfg)
+    t_settle = cfg["scene"].get("settle_time", 0.0)
+    settling = Progress(t_settle, enabled=t_settle > 0, label="settling")
+    try:
+        scene_obj = cfgmod.build_scene(cfg, lambda s: settling.update(s.t, s.step_count))
+    except DivergenceError as e:
+        settling.close()
+        print(f"sph-app: settling the scene (scene.settle_time = {t_settle:g} s) {e}", file=sys.stderr)
+        return EXIT_DIVERGED
+    settling.close()
     sim = Simulation(scene_obj, cfgmod.build_params(cfg))
     log = _JsonLog(getattr(args, "gui_log", None))
     spf = getattr(args, "steps_per_frame", None)
