@@ -27,14 +27,13 @@ import numpy as np
 import taichi as ti
 
 from solver import backend, terms
-from solver.errors import ConfigError, DivergenceError
+from solver.errors import ConfigError
 from solver.params import METHODS
 from solver.scene import FLUID, WALL_SLIP
 
 from . import config as cfgmod
 from . import gui_state as gs
-from .headless import EXIT_DIVERGED, view_box
-from .progress import Progress
+from .headless import EXIT_DIVERGED, build_scene_shown, view_box
 from .render import COLORMAP_POINTS
 
 EXIT_OK, EXIT_NO_WINDOW, EXIT_INTERRUPTED = 0, 2, 130
@@ -817,15 +816,9 @@ def run_gui(cfg: dict, args) -> int:
         why = display_problem()
         if why is not None:
             return _no_window(why, DISPLAY_HINT)
-    t_settle = cfg["scene"].get("settle_time", 0.0)
-    settling = Progress(t_settle, enabled=t_settle > 0, label="settling")
-    try:
-        scene_obj = cfgmod.build_scene(cfg, lambda s: settling.update(s.t, s.step_count))
-    except DivergenceError as e:
-        settling.close()
-        print(f"sph-app: settling the scene (scene.settle_time = {t_settle:g} s) {e}", file=sys.stderr)
+    scene_obj = build_scene_shown(cfg)
+    if scene_obj is None:
         return EXIT_DIVERGED
-    settling.close()
     sim = Simulation(scene_obj, cfgmod.build_params(cfg))
     log = _JsonLog(getattr(args, "gui_log", None))
     spf = getattr(args, "steps_per_frame", None)

@@ -98,6 +98,21 @@ def frame_label(snap) -> str:
             f"t = {snap.t:.3f} s")
 
 
+def build_scene_shown(cfg: dict, show: bool = True, settled: bool = True):
+    """config.build_scene with a "settling" progress bar for a tank that settles first; a divergence while
+    settling is one line on stderr and None (the caller exits 3 with nothing written)."""
+    t_settle = cfg["scene"].get("settle_time", 0.0) if settled else 0.0
+    bar = Progress(t_settle, enabled=show and t_settle > 0, label="settling")
+    try:
+        return cfgmod.build_scene(cfg, lambda s: bar.update(s.t, s.step_count), settled=settled)
+    except DivergenceError as e:
+        print(f"sph-app: settling the scene (scene.settle_time = {t_settle:g} s) {e}; nothing was written",
+              file=sys.stderr)
+        return None
+    finally:
+        bar.close()
+
+
 class HeadlessRun:
     """One run into one folder; run() returns the exit status."""
 
@@ -181,18 +196,9 @@ class HeadlessRun:
         cfg = self.cfg
         self.t_wall0 = time.perf_counter()
         backend.use(cfg["run"]["arch"], cfg["run"]["precision"], cfg["run"]["threads"])
-        t_settle = cfg["scene"].get("settle_time", 0.0)
-        settling = Progress(t_settle, enabled=not self.quiet and t_settle > 0 and self.resume_from is None,
-                            label="settling")
-        try:
-            self.scene = cfgmod.build_scene(cfg, lambda s: settling.update(s.t, s.step_count),
-                                            settled=self.resume_from is None)
-        except DivergenceError as e:
-            settling.close()
-            print(f"sph-app: settling the scene (scene.settle_time = {t_settle:g} s) {e}; nothing was written",
-                  file=sys.stderr)
+        self.scene = build_scene_shown(cfg, show=not self.quiet, settled=self.resume_from is None)
+        if self.scene is None:
             return EXIT_DIVERGED
-        settling.close()
         self.sim = sim = Simulation(self.scene, cfgmod.build_params(cfg))
         from .render import FrameRenderer
         lo, hi = view_box(self.scene)

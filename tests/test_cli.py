@@ -167,3 +167,20 @@ def test_settled_tank_run_starts_at_rest_from_the_settled_state(tmp_path, capsys
     start = scene.tank_at_rest(dx=0.02)
     assert not np.allclose(s0["x"][f], start.x[start.kind == 0])  # not the lattice
     assert json.loads((out / "run.json").read_text())["config"]["scene"]["settle_time"] == 0.05
+
+
+def test_a_divergence_while_settling_is_one_line_and_exit_3(tmp_path, capsys, monkeypatch):
+    from app import config
+    from solver import DivergenceError
+
+    def diverging(sc, t, callback=None):
+        raise DivergenceError(0.01, 42, "max |rho/rho0 - 1|", "0.6 (limit 0.5)")
+
+    monkeypatch.setattr(config, "settle", diverging)
+    out = tmp_path / "out"
+    rc = cli.main(["--preset", "tank_at_rest", "--dx", "0.02", "--headless", "--frames", str(out), "--quiet",
+                   "--set", "scene.settle_time=0.05"])
+    err = capsys.readouterr().err
+    assert rc == 3 and err.strip().count("\n") == 0
+    assert "settling the scene (scene.settle_time = 0.05 s) diverged at t = 0.01 s (step 42)" in err
+    assert not list(out.glob("frame_*.png"))
