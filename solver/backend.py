@@ -92,3 +92,8 @@ def precision() -> str | None:
 def real():
     """The Taichi float type of the current precision."""
     return ti.f64 if _state["precision"] == "f64" else ti.f32
+
+
+def threads():
+    """The CPU thread count asked for at init (None: Taichi's default, all cores)."""
+    return _state["threads"]

@@ -7,7 +7,8 @@ neighbour loop scans the fluid grid, then the wall grid (ti.static: the kind of
 neighbour is known at compile time). One step is five kernel launches:
 
     _prepass  walls: Adami pressure, density, ghost velocity (3.6); fluid: nu_t and T (3.5)
-    _forces   fluid: a(r^n, rho^n, v^n) = g + pressure + laminar + SPS - v div v (3.4)
+    _forces   fluid: a(r^n, rho^n, v^n) = g + pressure + laminar + SPS - v div v (3.4); in 2D without
+              periodic axes on the CPU the Verlet step uses _forces_half, which evaluates each fluid pair once
     (host)    dt from the reductions of _forces (3.7)
     _update   fluid: v^{n+1}, rho^{n+1} = rho^n + dt D(r^n, v^{n+1}), grad v for the next
               step, XSPH, r^{n+1}  -> written to the *_n buffers (3.3, 3.5, 3.7)
@@ -26,6 +27,7 @@ the same way); tests/test_simulation.py checks it against the same-step one.
 
 
 import math
+import os
 import time
 from dataclasses import dataclass, field
 
@@ -42,6 +44,7 @@ from .scene import FLUID, WALL, WALL_SLIP, Scene
 
 ETA2 = 0.01  # Morris et al. (1997) regulariser eta^2 = 0.01 h^2 (physics.md 3.4)
 BOX_BLOCK = 1024  # particles per block of the fluid bounding-box reduction
+HALF_CHUNK = 8  # cells of a row per task of _forces_half (8: fastest of 4, 8, 16 at 40k and 161k, 2 threads)
 # bits of _forces' compile-time `one_pass` option: the Verlet pass and which of its extra terms it sums
 ONE_PASS, WITH_GRAD, WITH_XSPH, WITH_DELTA = 1, 2, 4, 8
 # slots of the reduction vector `stats`
@@ -110,6 +113,10 @@ class Simulation:
                                    reach=grid_reach)
         self.wgrid = NeighbourGrid(*grid_args, self.nw, offset=self.nf, serial_scatter=True, reach=grid_reach)
         self.grids = ((0, self.fgrid), (1, self.wgrid))  # iterated with ti.static in the pair loops
+        # the Verlet pass evaluates each fluid pair once where rows of cells of 2h can be tasks (_forces_half)
+        self.half_pairs = d == 2 and not any(self.periodic) and self.fgrid.reach == 1 and self.arch == "cpu"
+        self.half_chunk = HALF_CHUNK
+        self.n_workers = backend.threads() or (os.cpu_count() or 1) if self.arch == "cpu" else 1
 
         vec, mat = ti.types.vector(d, real), ti.types.matrix(d, d, real)
         N = self.n
@@ -415,6 +422,156 @@ class Simulation:
         self._pack_stats((A_MAX, V_MAX, NU_MAX))
 
     @ti.kernel
+    def _forces_half(self, nu_m: float, use_sps: ti.i32, div_v: ti.i32, eps_xsph: float, delta_coeff: float,
+                     one_pass: ti.template()):
+        """_forces of the Verlet pass (one_pass) in 2D without periodic axes on the CPU, each fluid pair evaluated
+        once: every pair term of physics.md 3.3 - 3.5 is odd or even under a <-> b (gW_ba = -gW_ab, r_ba = -r_ab),
+        so b receives -m_a F or +m_a C where a receives m_b F or m_b C. A particle pairs with the later particles
+        of its own cell and the cell to its right, and with the three cells above. A task is a chunk of
+        HALF_CHUNK cells of one row; four colours of chunks (every second chunk of every second row) run one
+        after the other, the chunks of a colour in parallel, as no two of them write the same particle. Each
+        particle's sums come in a fixed order, whatever the thread count. Wall neighbours (one-sided) and the
+        per-particle terms follow in a loop over particles. tests/test_simulation.py checks it against _forces."""
+        h = ti.static(self.h)
+        eta2 = ti.static(ETA2 * self.h * self.h)
+        support2 = ti.static((K.SUPPORT * self.h) ** 2)  # compile-time constants (see _forces)
+        tiny2 = ti.static(1e-12 * self.h * self.h)
+        inv_h = ti.static(1.0 / self.h)
+        c_over_h = ti.static(self.w_norm / self.h)
+        nx, ny = ti.static(self.fgrid.n_axis[0], self.fgrid.n_axis[1])
+        for k in ti.static((A_MAX, V_MAX, NU_MAX)):
+            self.red[k][None] = 0.0
+        for a in range(self.nf):
+            self.acc[a] = ti.Vector.zero(float, self.dim)
+            self.drho[a] = 0.0
+            if ti.static(one_pass & WITH_DELTA):
+                self.drho_diff[a] = 0.0
+            if ti.static(one_pass & WITH_GRAD):
+                self.grad_v_n[a] = ti.Matrix.zero(float, self.dim, self.dim)
+            if ti.static(one_pass & WITH_XSPH):
+                self.xs[a] = ti.Vector.zero(float, self.dim)
+        W = ti.static(self.half_chunk)
+        n_chunks = ti.static((nx + self.half_chunk - 1) // self.half_chunk)
+        for colour in ti.static(range(4)):
+            # chunks of W cells of a row, every second chunk of every second row: a chunk writes its own cells,
+            # the first cell of the next chunk and the row above from one cell left of it to that cell, so two
+            # chunks of one colour never write the same particle, nor (W cells apart) the same cache line
+            pk, pj = ti.static(colour % 2, colour // 2)
+            n_k, n_j = ti.static((n_chunks - pk + 1) // 2, (ny - pj + 1) // 2)
+            # Taichi's CPU backend splits a range-for into one contiguous part per thread, and the water fills
+            # only the lowest rows: iteration t takes chunk u = (t % per) T + t // per, so that each part holds
+            # every T-th chunk of the whole grid (T threads, per = ceil(n / T)) and the parts get equal work
+            n_tasks = ti.static(n_k * n_j)
+            per = ti.static((n_k * n_j + self.n_workers - 1) // self.n_workers)
+            for t in range(per * self.n_workers):
+                nu, sps, eps, dc = nu_m, use_sps, eps_xsph, delta_coeff  # loop-local copies (see _forces)
+                u = (t % per) * self.n_workers + t // per
+                k, j = pk + 2 * (u % n_k), pj + 2 * (u // n_k)
+                if u >= n_tasks:
+                    j = ny  # past the last row: an empty task
+                row, row_up = j * nx, (j + 1) * nx
+                for cx in range(k * W, ti.min((k + 1) * W, nx) if j < ny else k * W):
+                    for a in range(self.fgrid.cell_start[row + cx], self.fgrid.cell_start[row + cx + 1]):
+                        xa, va, rho_a, m_a = self.x[a], self.v[a], self.rho[a], self.m[a]
+                        pa_r2, inv_rho_a, Ta_r2 = self.p_r2[a], self.inv_rho[a], self.tau_r2[a]
+                        V_a = m_a * inv_rho_a
+                        acc = ti.Vector.zero(float, self.dim)
+                        D, D_diff = 0.0, 0.0
+                        G = ti.Matrix.zero(float, self.dim, self.dim)
+                        xs = ti.Vector.zero(float, self.dim)
+                        x_lo, x_hi = ti.max(cx - 1, 0), ti.min(cx + 1, nx - 1)
+                        for seg in range(2):
+                            # 0: a's own cell after a, and the cell to the right; 1: the three cells above
+                            b0, b1 = a + 1, self.fgrid.cell_start[row + x_hi + 1]
+                            if seg == 1:
+                                b0, b1 = 0, 0
+                                if j + 1 < ny:
+                                    b0 = self.fgrid.cell_start[row_up + x_lo]
+                                    b1 = self.fgrid.cell_start[row_up + x_hi + 1]
+                            for b in range(b0, b1):
+                                r_ab = xa - self.x[b]
+                                r2 = r_ab.norm_sqr()
+                                if tiny2 < r2 < support2:
+                                    inv_r = 1.0 / ti.sqrt(r2)
+                                    q = r2 * inv_r * inv_h
+                                    gW = K.dw(q, c_over_h) * inv_r * r_ab
+                                    m_b, vb, inv_rho_b = self.m[b], self.v[b], self.inv_rho[b]
+                                    v_ab = va - vb
+                                    # per unit mass of the partner: F odd (b gets -F), C even (b gets +C)
+                                    F = terms.pressure(1.0, pa_r2, self.p_r2[b], gW)
+                                    F += terms.laminar(1.0, nu, inv_rho_a + inv_rho_b, r_ab, r2, eta2, gW, v_ab)
+                                    if sps != 0:
+                                        F += terms.sps_stress(1.0, Ta_r2, self.tau_r2[b], gW)
+                                    C = terms.continuity(1.0, v_ab, gW)
+                                    acc += m_b * F
+                                    D += m_b * C
+                                    # b's sums: plain read-modify-write (no other task writes this row; `field[b] -= x`
+                                    # would compile to an atomic, a compare-and-swap loop for floats on the CPU)
+                                    self.acc[b] = self.acc[b] - m_a * F
+                                    self.drho[b] = self.drho[b] + m_a * C
+                                    if ti.static(one_pass & WITH_GRAD):  # even: -v_ab (x) gW
+                                        O = terms.velocity_gradient(1.0, v_ab, gW)
+                                        G += m_b * inv_rho_b * O
+                                        self.grad_v_n[b] = self.grad_v_n[b] + V_a * O
+                                    if ti.static(one_pass & WITH_XSPH):  # odd
+                                        X = terms.xsph(1.0, rho_a, self.rho[b], -v_ab, K.w(q, self.w_norm))
+                                        xs += m_b * X
+                                        self.xs[b] = self.xs[b] - m_a * X
+                                    if ti.static(one_pass & WITH_DELTA):  # odd
+                                        Dd = terms.density_diffusion(1.0, rho_a - self.rho[b],
+                                                                     ti.Vector(self.rho_h_grad).dot(r_ab), r_ab, r2,
+                                                                     eta2, gW, dc)
+                                        D_diff += m_b * inv_rho_b * Dd
+                                        self.drho_diff[b] = self.drho_diff[b] - V_a * Dd
+                        self.acc[a] = self.acc[a] + acc
+                        self.drho[a] = self.drho[a] + D
+                        if ti.static(one_pass & WITH_DELTA):
+                            self.drho_diff[a] = self.drho_diff[a] + D_diff
+                        if ti.static(one_pass & WITH_GRAD):
+                            self.grad_v_n[a] = self.grad_v_n[a] + G
+                        if ti.static(one_pass & WITH_XSPH):
+                            self.xs[a] = self.xs[a] + xs
+        for a in range(self.nf):  # wall neighbours (one-sided: walls are fixed), then the per-particle terms
+            nu, sps, dv = nu_m, use_sps, div_v
+            xa, va = self.x[a], self.v[a]
+            pa_r2, inv_rho_a, Ta_r2 = self.p_r2[a], self.inv_rho[a], self.tau_r2[a]
+            acc, D = self.acc[a], self.drho[a]
+            G = ti.Matrix.zero(float, self.dim, self.dim)
+            ca = self.fgrid.cell_coord(xa)
+            for s in range(self.wgrid.n_segments):
+                b0, b1 = self.wgrid.segment(ca, s)
+                for b in range(b0, b1):
+                    r_ab = xa - self.x[b]
+                    r2 = r_ab.norm_sqr()
+                    if tiny2 < r2 < support2:
+                        inv_r = 1.0 / ti.sqrt(r2)
+                        q = r2 * inv_r * inv_h
+                        gW = K.dw(q, c_over_h) * inv_r * r_ab
+                        m_b = self.m[b]
+                        acc += terms.pressure(m_b, pa_r2, self.p_r2[b], gW)
+                        D += terms.continuity(m_b, va - self.v[b], gW)  # the wall's own velocity (3.6)
+                        if self.kind[b] == WALL:  # no-slip: the ghost velocity; free-slip: left out (3.6)
+                            acc += terms.laminar(m_b, nu, inv_rho_a + self.inv_rho[b], r_ab, r2, eta2, gW,
+                                                 va - self.v_ghost[b])
+                            if ti.static(one_pass & WITH_GRAD):
+                                G += terms.velocity_gradient(m_b * self.inv_rho[b], va - self.v_ghost[b], gW)
+                        if sps != 0:
+                            acc += terms.sps_stress(m_b, Ta_r2, self.tau_r2[b], gW)
+            if dv != 0:
+                acc += va * D * inv_rho_a  # -v (div v), paper eq. 13 (physics.md 3.4)
+            D_diff = 0.0
+            if ti.static(one_pass & WITH_DELTA):
+                D_diff = self.drho_diff[a]
+            self.drho[a] = D + D_diff
+            if ti.static(one_pass & WITH_GRAD):
+                self.grad_v_n[a] = self.grad_v_n[a] + G
+            self.acc[a] = acc + ti.Vector(self.body)
+            ti.atomic_max(self.red[A_MAX][None], acc.norm())
+            ti.atomic_max(self.red[V_MAX][None], va.norm())
+            ti.atomic_max(self.red[NU_MAX][None], self.nu_t[a])
+        self._pack_stats((A_MAX, V_MAX, NU_MAX))
+
+    @ti.kernel
     def _update(self, dt: float, eps_xsph: float, delta_coeff: float):
         """v^{n+1}, rho^{n+1} with the new velocity (+ delta-SPH diffusion), grad v, XSPH and r^{n+1}
         (physics.md 3.3, 3.5, 3.7, 4.2)."""
@@ -527,7 +684,8 @@ class Simulation:
         if c["use_sps"] and not self.grad_valid:
             self._refresh_grad()
         self._timed("prepass", self._prepass, c["cs_delta2"], c["use_sps"])
-        self._timed("forces", self._forces, c["nu_m"], c["use_sps"], c["div_v"], c["eps_xsph"], c["delta_coeff"],
+        forces = self._forces_half if (c["one_pass"] and self.half_pairs) else self._forces
+        self._timed("forces", forces, c["nu_m"], c["use_sps"], c["div_v"], c["eps_xsph"], c["delta_coeff"],
                     c["one_pass"])
         st = self.stats.to_numpy()
         a_max, v_max = float(st[A_MAX]), float(st[V_MAX])

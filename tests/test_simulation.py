@@ -348,3 +348,63 @@ def test_verlet_state_loaded_into_a_symplectic_run_then_switched_resumes_exactly
         b.step()
     np.testing.assert_array_equal(a.state()["x"], b.state()["x"])
     np.testing.assert_array_equal(a.state()["v"], b.state()["v"])
+
+
+@pytest.mark.parametrize("method,delta_sph", [("sph", 0.0), ("present", 0.1), ("xsph", 0.1)])
+def test_each_pair_once_equals_both_sides(method, delta_sph):
+    """The 2D Verlet pass that evaluates each fluid pair once (_forces_half) gives what the pass over both
+    sides gives (_forces), to f32 round-off: accelerations, density rate, delta-SPH, grad v, XSPH, reductions.
+    A jittered, moving dam-break column: walls, a free surface and every term."""
+    sc = scene.dam_break(0.0073)
+    rng = np.random.default_rng(5)
+    f = sc.kind == FLUID
+    sc.x[f] += 0.15 * sc.dx * rng.uniform(-1, 1, (f.sum(), 2))
+    sc.v[f] = 0.3 * rng.standard_normal((f.sum(), 2))
+    sim = Simulation(sc, Params(method=method, integrator="verlet", delta_sph=delta_sph))
+    assert sim.half_pairs  # 2D, no periodic axis: the step uses it
+    c = sim._coefficients()
+    sim._prepass(c["cs_delta2"], c["use_sps"])
+    out = []
+    for forces in (sim._forces, sim._forces_half):
+        forces(c["nu_m"], c["use_sps"], c["div_v"], c["eps_xsph"], c["delta_coeff"], c["one_pass"])
+        out.append({k: getattr(sim, k).to_numpy()[: sim.nf].copy() for k in ("acc", "drho", "drho_diff", "grad_v_n",
+                                                                               "xs", "stats")})
+    for k, full in out[0].items():
+        assert np.abs(out[1][k] - full).max() <= 2e-6 * (np.abs(full).max() + 1e-30), k
+    assert np.abs(out[0]["acc"]).max() > 1.0 and np.abs(out[0]["grad_v_n"]).max() > 1.0  # nothing trivially zero
+    if method == "xsph":
+        assert np.abs(out[0]["xs"]).max() > 0.01
+    if delta_sph:
+        assert np.abs(out[0]["drho_diff"]).max() > 1.0
+
+
+def test_each_pair_once_only_where_rows_can_be_tasks():
+    assert not Simulation(shear_scene(), Params(integrator="verlet")).half_pairs  # periodic x
+    assert not Simulation(scene.dam_break(0.02, dim=3), Params(integrator="verlet")).half_pairs
+
+
+SAME_ORDER = """
+import sys, numpy as np
+from solver import backend, Params, Simulation, scene
+backend.init("cpu", "f32", int(sys.argv[1]))
+sim = Simulation(scene.dam_break(0.0073), Params(method="present", integrator="verlet", delta_sph=0.1))
+assert sim.half_pairs
+sim.advance_to(0.02)
+s = sim.snapshot()
+np.savez(sys.argv[2], x=s.x, v=s.v, rho=s.rho)
+"""
+
+
+def test_each_pair_once_is_bit_identical_on_1_and_2_threads(tmp_path):
+    """Each particle's sums come in a fixed order (colours one after the other, one task per chunk)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    out = []
+    for threads in (1, 2):
+        f = tmp_path / f"t{threads}.npz"
+        subprocess.run([sys.executable, "-c", SAME_ORDER, str(threads), str(f)], cwd=root, check=True, timeout=300)
+        out.append(np.load(f))
+    for k in ("x", "v", "rho"):
+        assert np.array_equal(out[0][k], out[1][k]), k
