@@ -35,6 +35,14 @@ def dw(q, c_over_h):
     return c_over_h * 0.75 * (-t2 * t2 + 4.0 * t1 * t1)
 
 
+@ti.func
+def grad_w(r_ab, r2, inv_h, c_over_h):
+    """q = |r_ab| / h and grad_a W_ab = (dW/dr) r_ab / |r_ab|, for 0 < r2 = |r_ab|^2 (physics.md 3.1)."""
+    inv_r = 1.0 / ti.sqrt(r2)
+    q = r2 * inv_r * inv_h
+    return q, dw(q, c_over_h) * inv_r * r_ab
+
+
 def w_np(r, h, dim):
     """numpy reference of W(r, h) (eq. 19)."""
     q = np.asarray(r, float) / h

@@ -378,9 +378,7 @@ class Simulation:
                         r_ab = grid.min_image(xa - self.x[b])
                         r2 = r_ab.norm_sqr()
                         if tiny2 < r2 < support2:
-                            inv_r = 1.0 / ti.sqrt(r2)
-                            q = r2 * inv_r * inv_h
-                            gW = K.dw(q, c_over_h) * inv_r * r_ab
+                            q, gW = K.grad_w(r_ab, r2, inv_h, c_over_h)
                             m_b, vb = self.m[b], self.v[b]
                             acc += terms.pressure(m_b, pa_r2, self.p_r2[b], gW)
                             D += terms.continuity(m_b, va - vb, gW)  # walls carry their own velocity (3.6)
@@ -492,9 +490,7 @@ class Simulation:
                                 r_ab = xa - self.x[b]
                                 r2 = r_ab.norm_sqr()
                                 if tiny2 < r2 < support2:
-                                    inv_r = 1.0 / ti.sqrt(r2)
-                                    q = r2 * inv_r * inv_h
-                                    gW = K.dw(q, c_over_h) * inv_r * r_ab
+                                    q, gW = K.grad_w(r_ab, r2, inv_h, c_over_h)
                                     m_b, vb, inv_rho_b = self.m[b], self.v[b], self.inv_rho[b]
                                     v_ab = va - vb
                                     # per unit mass of the partner: F odd (b gets -F), C even (b gets +C)
@@ -544,9 +540,7 @@ class Simulation:
                     r_ab = xa - self.x[b]
                     r2 = r_ab.norm_sqr()
                     if tiny2 < r2 < support2:
-                        inv_r = 1.0 / ti.sqrt(r2)
-                        q = r2 * inv_r * inv_h
-                        gW = K.dw(q, c_over_h) * inv_r * r_ab
+                        q, gW = K.grad_w(r_ab, r2, inv_h, c_over_h)
                         m_b = self.m[b]
                         acc += terms.pressure(m_b, pa_r2, self.p_r2[b], gW)
                         D += terms.continuity(m_b, va - self.v[b], gW)  # the wall's own velocity (3.6)
@@ -599,9 +593,7 @@ class Simulation:
                         r_ab = grid.min_image(xa - self.x[b])
                         r2 = r_ab.norm_sqr()
                         if tiny2 < r2 < support2:
-                            inv_r = 1.0 / ti.sqrt(r2)
-                            q = r2 * inv_r * inv_h
-                            gW = K.dw(q, c_over_h) * inv_r * r_ab
+                            q, gW = K.grad_w(r_ab, r2, inv_h, c_over_h)
                             m_b = self.m[b]
                             if ti.static(gi == 0):
                                 vb1 = self.v_n[b]
