@@ -44,7 +44,7 @@ from .scene import FLUID, WALL, WALL_SLIP, Scene
 
 ETA2 = 0.01  # Morris et al. (1997) regulariser eta^2 = 0.01 h^2 (physics.md 3.4)
 BOX_BLOCK = 1024  # particles per block of the fluid bounding-box reduction
-HALF_CHUNK = 8  # cells of a row per task of _forces_half (8: fastest of 4, 8, 16 at 40k and 161k, 2 threads)
+HALF_CHUNK = 8  # cells of a row per task of _forces_half (8: fastest of 4, 8, 16 at 40k, 2 threads; docs/benchmarks.md)
 # bits of _forces' compile-time `one_pass` option: the Verlet pass and which of its extra terms it sums
 ONE_PASS, WITH_GRAD, WITH_XSPH, WITH_DELTA = 1, 2, 4, 8
 # slots of the reduction vector `stats`
