@@ -430,7 +430,6 @@ class Simulation:
         after the other, the chunks of a colour in parallel, as no two of them write the same particle. Each
         particle's sums come in a fixed order, whatever the thread count. Wall neighbours (one-sided) and the
         per-particle terms follow in a loop over particles. tests/test_simulation.py checks it against _forces."""
-        h = ti.static(self.h)
         eta2 = ti.static(ETA2 * self.h * self.h)
         support2 = ti.static((K.SUPPORT * self.h) ** 2)  # compile-time constants (see _forces)
         tiny2 = ti.static(1e-12 * self.h * self.h)

@@ -371,7 +371,9 @@ def test_each_pair_once_equals_both_sides(method, delta_sph):
                                                                                "xs", "stats")})
     for k, full in out[0].items():
         assert np.abs(out[1][k] - full).max() <= 2e-6 * (np.abs(full).max() + 1e-30), k
-    assert np.abs(out[0]["acc"]).max() > 1.0 and np.abs(out[0]["grad_v_n"]).max() > 1.0  # nothing trivially zero
+    assert np.abs(out[0]["acc"]).max() > 1.0 and np.abs(out[0]["drho"]).max() > 1.0  # nothing trivially zero
+    if method == "present":  # the only variant whose pass writes grad v (sph and xsph leave it as it was)
+        assert np.abs(out[0]["grad_v_n"]).max() > 1.0
     if method == "xsph":
         assert np.abs(out[0]["xs"]).max() > 0.01
     if delta_sph:
