@@ -71,8 +71,9 @@ class NeighbourGrid:
         self.block_start = ti.field(ti.i32, self.n_blocks + 1)
         self.cell_start = ti.field(ti.i32, self.n_cells + 1)
         self.cell_count = ti.field(ti.i32, self.n_cells)
-        self.cell_fill = ti.field(ti.i32, self.n_cells)
         self.cell_of = ti.field(ti.i32, self.capacity)
+        self.last_range = ti.field(ti.i32, 3)  # first and last occupied cell and n at the last serial build
+        self.last_range.fill(-1)
         self.perm = ti.field(ti.i32, self.capacity)
 
     # ------------------------------------------------------------ functions
@@ -162,39 +163,57 @@ class NeighbourGrid:
     def build(self, x: ti.template(), n: ti.i32):
         """Bin, count, prefix-sum and scatter particles offset .. offset + n - 1 of x:
         perm[k] = the (absolute) index of the k-th particle in cell order."""
-        for c in range(self.n_cells):
-            self.cell_count[c] = 0
-            self.cell_fill[c] = 0
+        # cell_count is all zero here: it starts so, and the scatter below counts every cell back down to 0
         for i in range(n):
-            c = self.linear(self.cell_coord(x[self.offset + i]))
-            self.cell_of[i] = c
-            ti.atomic_add(self.cell_count[c], 1)
-        # two-level exclusive prefix sum: block totals in parallel, a short serial scan, blocks in parallel
-        for blk in range(self.n_blocks):
-            total = 0
-            for c in range(blk * SCAN_BLOCK, ti.min((blk + 1) * SCAN_BLOCK, self.n_cells)):
-                total += self.cell_count[c]
-            self.block_start[blk + 1] = total
-        self.block_start[0] = 0
-        ti.loop_config(serialize=True)
-        for blk in range(self.n_blocks):
-            self.block_start[blk + 1] += self.block_start[blk]
-        for blk in range(self.n_blocks):
-            run = self.block_start[blk]
-            for c in range(blk * SCAN_BLOCK, ti.min((blk + 1) * SCAN_BLOCK, self.n_cells)):
-                self.cell_start[c] = run
-                run += self.cell_count[c]
-        self.cell_start[self.n_cells] = self.block_start[self.n_blocks]
+            self.cell_of[i] = self.linear(self.cell_coord(x[self.offset + i]))
         if ti.static(self.serial_scatter):
+            # one serial task (a parallel one costs about 0.08 ms to start on this VM): count, scan, scatter
             ti.loop_config(serialize=True)
-            for i in range(n):
-                c = self.cell_of[i]
-                self.perm[self.cell_start[c] + self.cell_fill[c]] = self.offset + i
-                self.cell_fill[c] += 1
+            for _ in range(1):
+                lo, hi = self.n_cells, -1
+                for i in range(n):  # plain increments (an atomic is a locked instruction even on one thread)
+                    c = self.cell_of[i]
+                    self.cell_count[c] = self.cell_count[c] + 1
+                    lo, hi = ti.min(lo, c), ti.max(hi, c)
+                # the scan covers the cells occupied now or at the last build: below them start = 0, above
+                # them start = n, both already so (a changed n, or the first build, scans every cell)
+                s0, s1 = ti.min(lo, self.last_range[0]), ti.max(hi, self.last_range[1])
+                if n != self.last_range[2]:
+                    s0, s1 = 0, self.n_cells - 1
+                self.last_range[0], self.last_range[1], self.last_range[2] = lo, hi, n
+                run = 0
+                for c in range(s0, s1 + 1):
+                    self.cell_start[c] = run
+                    run += self.cell_count[c]
+                self.cell_start[self.n_cells] = n
+                for k in range(n):  # backwards, counting each cell down to 0: a cell keeps index order (stable)
+                    i = n - 1 - k
+                    c = self.cell_of[i]
+                    slot = self.cell_count[c] - 1
+                    self.cell_count[c] = slot
+                    self.perm[self.cell_start[c] + slot] = self.offset + i
         else:
             for i in range(n):
+                ti.atomic_add(self.cell_count[self.cell_of[i]], 1)
+            # two-level exclusive prefix sum: block totals in parallel, a short serial scan, blocks in parallel
+            for blk in range(self.n_blocks):
+                total = 0
+                for c in range(blk * SCAN_BLOCK, ti.min((blk + 1) * SCAN_BLOCK, self.n_cells)):
+                    total += self.cell_count[c]
+                self.block_start[blk + 1] = total
+            self.block_start[0] = 0
+            ti.loop_config(serialize=True)
+            for blk in range(self.n_blocks):
+                self.block_start[blk + 1] += self.block_start[blk]
+            for blk in range(self.n_blocks):
+                run = self.block_start[blk]
+                for c in range(blk * SCAN_BLOCK, ti.min((blk + 1) * SCAN_BLOCK, self.n_cells)):
+                    self.cell_start[c] = run
+                    run += self.cell_count[c]
+            self.cell_start[self.n_cells] = self.block_start[self.n_blocks]
+            for i in range(n):  # counting each cell down to 0 (atomics: the order inside a cell may vary)
                 c = self.cell_of[i]
-                self.perm[self.cell_start[c] + ti.atomic_add(self.cell_fill[c], 1)] = self.offset + i
+                self.perm[self.cell_start[c] + ti.atomic_sub(self.cell_count[c], 1) - 1] = self.offset + i
 
     @ti.func
     def has_particles_near(self, c) -> bool:

@@ -43,7 +43,6 @@ from .params import Params
 from .scene import FLUID, WALL, WALL_SLIP, Scene
 
 ETA2 = 0.01  # Morris et al. (1997) regulariser eta^2 = 0.01 h^2 (physics.md 3.4)
-BOX_BLOCK = 1024  # particles per block of the fluid bounding-box reduction
 HALF_CHUNK = 8  # cells of a row per task of _forces_half (8: fastest of 4, 8, 16 at 40k, 2 threads; docs/benchmarks.md)
 # bits of _forces' compile-time `one_pass` option: the Verlet pass and which of its extra terms it sums
 ONE_PASS, WITH_GRAD, WITH_XSPH, WITH_DELTA = 1, 2, 4, 8
@@ -64,7 +63,7 @@ class Snapshot:
     p: np.ndarray
     nu_t: np.ndarray
     kind: np.ndarray
-    acc: np.ndarray
+    acc: np.ndarray  # the acceleration of the last step (zero before the first)
     grad_v: np.ndarray
     params: dict = field(default_factory=dict)
 
@@ -134,6 +133,7 @@ class Simulation:
         # per-step scratch
         self.p = ti.field(real, N)
         self.acc = vec.field(shape=N)
+        self.acc_last = vec.field(shape=N)  # the last step's acc, carried into the sorted order (read-out only)
         self.drho = ti.field(real, N)
         self.drho_diff = ti.field(real, N)  # the delta-SPH part of drho (Verlet: applied lagged, see integrator.py)
         self.xs = vec.field(shape=N)  # XSPH correction of the one-pass scheme
@@ -142,14 +142,18 @@ class Simulation:
         self.p_r2 = ti.field(real, N)  # p / rho^2
         self.inv_rho = ti.field(real, N)  # 1 / rho
         self.v_ghost = vec.field(shape=N)
-        self.stats = ti.field(real, N_STATS)  # the reductions, packed for one read per phase
+        # the reductions, written by the kernel that computes them straight into this array (a kernel's
+        # ndarray argument): a field's to_numpy() is one more parallel task, about 0.2 ms a read on this VM
+        self.stats = np.zeros(N_STATS, np.float64 if real == ti.f64 else np.float32)
         # one 0-D field per reduction: Taichi keeps an atomic on a 0-D field in thread-local storage, while
         # atomics on slots of one vector field contend across threads (2 threads: a light loop took 35 ms, not 15)
         self.red = {k: ti.field(real, ()) for k in (A_MAX, V_MAX, NU_MAX, RHO_ERR, CHECKSUM, N_OUT)}
         self.wall_wet = ti.field(ti.i32, self.wgrid.n_cells)  # 1 where a wall cell had fluid near last prepass
         self.wall_cells = ti.field(ti.i32, max(self.nw, 1))  # the non-empty wall cells (built once)
         self.n_wall_cells = 0
-        self.fluid_lo, self.fluid_hi = vec.field(shape=()), vec.field(shape=())  # bounding box of the fluid
+        # bounding box of the fluid, one 0-D field per axis and side (thread-local atomics, see red)
+        self.fluid_lo = [ti.field(real, ()) for _ in range(d)]
+        self.fluid_hi = [ti.field(real, ()) for _ in range(d)]
         self.first_out = ti.field(ti.i32, ())
 
         self.t = 0.0
@@ -215,12 +219,12 @@ class Simulation:
             self.wall_cells.from_numpy(np.pad(cells, (0, self.wall_cells.shape[0] - len(cells))))
             self.n_wall_cells = len(cells)
         self._init_walls()
-        self._sort()
+        self._sort(fluid_box=True)
         if grad_v is None:
             # grad v of the initial state: one _update with dt = 0 (computes it, moves nothing)
             c = self._coefficients()
-            self._prepass(c["cs_delta2"], c["use_sps"])
-            self._update(0.0, 0.0, 0.0)
+            self._prepass(c["cs_delta2"], c["use_sps"], 0)
+            self._update(0.0, 0.0, 0.0, self.stats)
             self._copy_prev()
             self._sort()
 
@@ -233,13 +237,16 @@ class Simulation:
         for c in range(self.wgrid.n_cells):
             self.wall_wet[c] = 1
 
-    def _sort(self):
+    def _sort(self, fluid_box: bool = False):
+        """Fluid particles into cell order; fluid_box: also their bounding box (after a load; a step's
+        _write_next has it already)."""
+        if fluid_box:
+            self._fluid_box()
         self.fgrid.build(self.x_n, self.nf)
         # step n-1 travels only when a Verlet step can read it (symplectic steps reset verlet_steps to 0,
         # and a Verlet step after them is an Euler step)
         with_prev = self.params.integrator == "verlet" or self.verlet_steps > 0
         self._gather(self.fgrid.perm, 0, self.nf, with_prev)
-        self._fluid_box()
 
     @ti.kernel
     def _gather(self, perm: ti.template(), base: ti.i32, n: ti.i32, with_prev: ti.template()):
@@ -252,6 +259,7 @@ class Simulation:
             self.m[i] = self.m_n[j]
             self.kind[i] = self.kind_n[j]
             self.pid[i] = self.pid_n[j]
+            self.acc_last[i] = self.acc[j]  # acc is in the order of the step that computed it
             if ti.static(with_prev):
                 self.v_prev[i] = self.v_prev_n[j]
                 self.rho_prev[i] = self.rho_prev_n[j]
@@ -266,49 +274,71 @@ class Simulation:
 
     # ------------------------------------------------------------ kernels
     @ti.kernel
-    def _prepass(self, cs_delta2: float, use_sps: ti.i32):
-        """Fluid: nu_t and T = 2 rho nu_t S (3.5). Walls: Adami state (physics.md 3.6)."""
-        for a in range(self.nf):
-            nu_t, T = 0.0, ti.Matrix.zero(float, self.dim, self.dim)
-            if use_sps != 0:
-                nu_t, T = terms.smagorinsky(self.grad_v[a], cs_delta2, self.rho[a])
-            inv_rho = 1.0 / self.rho[a]
-            self.nu_t[a] = nu_t
-            self.tau_r2[a] = T * inv_rho * inv_rho
-            self._pair_factors(a, inv_rho)
-        for k in range(self.n_wall_cells):  # walls cell by cell: one dryness test per non-empty cell
-            c = self.wall_cells[k]
-            w0, w1 = self.wgrid.cell_start[c] + self.nf, self.wgrid.cell_start[c + 1] + self.nf
-            wet = 0
-            if self._near_fluid_box(self.wgrid.coord_of(c)):
-                wet = 1 if self.fgrid.has_particles_near(self.fgrid.cell_coord(self.x[w0])) else 0
-            # most walls of a tall tank stay dry: their state is written when they dry out, then left alone
-            if wet == 1 or self.wall_wet[c] == 1:
-                for a in range(w0, w1):
-                    xa = self.x[a]
-                    ca = self.fgrid.cell_coord(xa)
-                    sW, spW = 0.0, 0.0
-                    srW = ti.Vector.zero(float, self.dim)
-                    svW = ti.Vector.zero(float, self.dim)
-                    if wet:
-                        for s in range(self.fgrid.n_segments):
-                            b0, b1 = self.fgrid.segment(ca, s)
-                            for b in range(b0, b1):
-                                r_wf = self.fgrid.min_image(xa - self.x[b])
-                                q = r_wf.norm() / self.h
-                                if q < K.SUPPORT:
-                                    W = K.w(q, self.w_norm)
-                                    sW += W
-                                    spW += self.p[b] * W
-                                    srW += self.rho[b] * W * r_wf
-                                    svW += self.v[b] * W
-                    p_w, rho_w, v_g = walls.wall_state(sW, spW, srW, svW, ti.Vector(self.body), self.v[a],
-                                                         self.rho0, self.B)
-                    self.p[a] = p_w
-                    self.rho[a] = rho_w
-                    self.v_ghost[a] = v_g
-                    self._pair_factors(a, 1.0 / rho_w)
-            self.wall_wet[c] = wet
+    def _prepass(self, cs_delta2: float, use_sps: ti.i32, zero_sums: ti.template()):
+        """Fluid: nu_t and T = 2 rho nu_t S (3.5). Walls: Adami state (physics.md 3.6). zero_sums (the bits of
+        _forces_half's one_pass, 0 for none): also clear the sums that _forces_half adds to.
+        One parallel loop over the fluid particles and the wall cells (starting a parallel task costs about
+        0.08 ms on this VM), dealt out as in _forces_half so that each thread gets its share of the walls."""
+        n_items = ti.static(self.nf + self.n_wall_cells)
+        per = ti.static((self.nf + self.n_wall_cells + self.n_workers - 1) // self.n_workers)
+        for t in range(per * self.n_workers):
+            i = (t % per) * self.n_workers + t // per
+            if i < self.nf:
+                a = i
+                nu_t, T = 0.0, ti.Matrix.zero(float, self.dim, self.dim)
+                if use_sps != 0:
+                    nu_t, T = terms.smagorinsky(self.grad_v[a], cs_delta2, self.rho[a])
+                inv_rho = 1.0 / self.rho[a]
+                self.nu_t[a] = nu_t
+                self.tau_r2[a] = T * inv_rho * inv_rho
+                self._pair_factors(a, inv_rho)
+                if ti.static(zero_sums):
+                    self.acc[a] = ti.Vector.zero(float, self.dim)
+                    self.drho[a] = 0.0
+                    if ti.static(zero_sums & WITH_DELTA):
+                        self.drho_diff[a] = 0.0
+                    if ti.static(zero_sums & WITH_GRAD):
+                        self.grad_v_n[a] = ti.Matrix.zero(float, self.dim, self.dim)
+                    if ti.static(zero_sums & WITH_XSPH):
+                        self.xs[a] = ti.Vector.zero(float, self.dim)
+            elif i < n_items:
+                self._wall_cell_state(i - self.nf)
+
+    @ti.func
+    def _wall_cell_state(self, k):
+        """Adami state of the wall particles of non-empty wall cell k (physics.md 3.6), one dryness test a cell."""
+        c = self.wall_cells[k]
+        w0, w1 = self.wgrid.cell_start[c] + self.nf, self.wgrid.cell_start[c + 1] + self.nf
+        wet = 0
+        if self._near_fluid_box(self.wgrid.coord_of(c)):
+            wet = 1 if self.fgrid.has_particles_near(self.fgrid.cell_coord(self.x[w0])) else 0
+        # most walls of a tall tank stay dry: their state is written when they dry out, then left alone
+        if wet == 1 or self.wall_wet[c] == 1:
+            for a in range(w0, w1):
+                xa = self.x[a]
+                ca = self.fgrid.cell_coord(xa)
+                sW, spW = 0.0, 0.0
+                srW = ti.Vector.zero(float, self.dim)
+                svW = ti.Vector.zero(float, self.dim)
+                if wet:
+                    for s in range(self.fgrid.n_segments):
+                        b0, b1 = self.fgrid.segment(ca, s)
+                        for b in range(b0, b1):
+                            r_wf = self.fgrid.min_image(xa - self.x[b])
+                            q = r_wf.norm() / self.h
+                            if q < K.SUPPORT:
+                                W = K.w(q, self.w_norm)
+                                sW += W
+                                spW += self.p[b] * W
+                                srW += self.rho[b] * W * r_wf
+                                svW += self.v[b] * W
+                p_w, rho_w, v_g = walls.wall_state(sW, spW, srW, svW, ti.Vector(self.body), self.v[a],
+                                                     self.rho0, self.B)
+                self.p[a] = p_w
+                self.rho[a] = rho_w
+                self.v_ghost[a] = v_g
+                self._pair_factors(a, 1.0 / rho_w)
+        self.wall_wet[c] = wet
 
     @ti.func
     def _near_fluid_box(self, cc):
@@ -318,25 +348,27 @@ class Simulation:
             lo_k = self.wgrid.lo[k] + cc[k] * self.wgrid.cell_size[k]
             hi_k = lo_k + self.wgrid.cell_size[k]
             margin = 2.0 * K.SUPPORT * self.h
-            near = near and hi_k > self.fluid_lo[None][k] - margin and lo_k < self.fluid_hi[None][k] + margin
+            near = near and hi_k > self.fluid_lo[k][None] - margin and lo_k < self.fluid_hi[k][None] + margin
         return near
 
     @ti.kernel
     def _fluid_box(self):
-        """Bounding box of the fluid: a serial min/max per block of particles, one atomic per block
-        (an atomic per particle on the same few addresses cost 0.6 - 1.0 ms at 20k)."""
+        """Bounding box of the fluid after a load (the steps take it from _write_next)."""
+        self._reset_box()
+        for a in range(self.nf):
+            self._grow_box(self.x_n[a])
+
+    @ti.func
+    def _reset_box(self):
         for k in ti.static(range(self.dim)):
-            self.fluid_lo[None][k] = 1e30
-            self.fluid_hi[None][k] = -1e30
-        for blk in range((self.nf + BOX_BLOCK - 1) // BOX_BLOCK):
-            lo = ti.Vector([1e30] * self.dim, dt=float)
-            hi = -lo
-            for a in range(blk * BOX_BLOCK, ti.min((blk + 1) * BOX_BLOCK, self.nf)):
-                lo = ti.min(lo, self.x[a])
-                hi = ti.max(hi, self.x[a])
-            for k in ti.static(range(self.dim)):
-                ti.atomic_min(self.fluid_lo[None][k], lo[k])
-                ti.atomic_max(self.fluid_hi[None][k], hi[k])
+            self.fluid_lo[k][None] = 1e30
+            self.fluid_hi[k][None] = -1e30
+
+    @ti.func
+    def _grow_box(self, x1):
+        for k in ti.static(range(self.dim)):
+            ti.atomic_min(self.fluid_lo[k][None], x1[k])
+            ti.atomic_max(self.fluid_hi[k][None], x1[k])
 
     @ti.func
     def _pair_factors(self, a, inv_rho):
@@ -346,7 +378,7 @@ class Simulation:
 
     @ti.kernel
     def _forces(self, nu_m: float, use_sps: ti.i32, div_v: ti.i32, eps_xsph: float, delta_coeff: float,
-                one_pass: ti.template()):
+                one_pass: ti.template(), stats: ti.types.ndarray()):
         """a_a = g + pressure + laminar + SPS + v_a drho_a/dt / rho_a   (physics.md 3.4).
         one_pass (Verlet, 3.7; bits ONE_PASS | WITH_GRAD | WITH_XSPH | WITH_DELTA, compile-time so that the
         pair loop carries only the terms in use): also D^n with delta-SPH (3.3, 4.2), grad v^n (3.5), XSPH."""
@@ -417,11 +449,11 @@ class Simulation:
             ti.atomic_max(self.red[A_MAX][None], acc.norm())
             ti.atomic_max(self.red[V_MAX][None], va.norm())
             ti.atomic_max(self.red[NU_MAX][None], self.nu_t[a])
-        self._pack_stats((A_MAX, V_MAX, NU_MAX))
+        self._pack_stats((A_MAX, V_MAX, NU_MAX), stats)
 
     @ti.kernel
     def _forces_half(self, nu_m: float, use_sps: ti.i32, div_v: ti.i32, eps_xsph: float, delta_coeff: float,
-                     one_pass: ti.template()):
+                     one_pass: ti.template(), stats: ti.types.ndarray()):
         """_forces of the Verlet pass (one_pass) in 2D without periodic axes on the CPU, each fluid pair evaluated
         once: every pair term of physics.md 3.3 - 3.5 is odd or even under a <-> b (gW_ba = -gW_ab, r_ba = -r_ab),
         so b receives -m_a F or +m_a C where a receives m_b F or m_b C. A particle pairs with the later particles
@@ -429,7 +461,8 @@ class Simulation:
         HALF_CHUNK cells of one row; four colours of chunks (every second chunk of every second row) run one
         after the other, the chunks of a colour in parallel, as no two of them write the same particle. Each
         particle's sums come in a fixed order, whatever the thread count. Wall neighbours (one-sided) and the
-        per-particle terms follow in a loop over particles. tests/test_simulation.py checks it against _forces."""
+        per-particle terms follow in a loop over particles. The sums start from zero: the step's _prepass(zero_sums)
+        clears them. tests/test_simulation.py checks it against _forces."""
         eta2 = ti.static(ETA2 * self.h * self.h)
         support2 = ti.static((K.SUPPORT * self.h) ** 2)  # compile-time constants (see _forces)
         tiny2 = ti.static(1e-12 * self.h * self.h)
@@ -438,15 +471,6 @@ class Simulation:
         nx, ny = ti.static(self.fgrid.n_axis[0], self.fgrid.n_axis[1])
         for k in ti.static((A_MAX, V_MAX, NU_MAX)):
             self.red[k][None] = 0.0
-        for a in range(self.nf):
-            self.acc[a] = ti.Vector.zero(float, self.dim)
-            self.drho[a] = 0.0
-            if ti.static(one_pass & WITH_DELTA):
-                self.drho_diff[a] = 0.0
-            if ti.static(one_pass & WITH_GRAD):
-                self.grad_v_n[a] = ti.Matrix.zero(float, self.dim, self.dim)
-            if ti.static(one_pass & WITH_XSPH):
-                self.xs[a] = ti.Vector.zero(float, self.dim)
         W = ti.static(self.half_chunk)
         n_chunks = ti.static((nx + self.half_chunk - 1) // self.half_chunk)
         for colour in ti.static(range(4)):
@@ -562,10 +586,10 @@ class Simulation:
             ti.atomic_max(self.red[A_MAX][None], acc.norm())
             ti.atomic_max(self.red[V_MAX][None], va.norm())
             ti.atomic_max(self.red[NU_MAX][None], self.nu_t[a])
-        self._pack_stats((A_MAX, V_MAX, NU_MAX))
+        self._pack_stats((A_MAX, V_MAX, NU_MAX), stats)
 
     @ti.kernel
-    def _update(self, dt: float, eps_xsph: float, delta_coeff: float):
+    def _update(self, dt: float, eps_xsph: float, delta_coeff: float, stats: ti.types.ndarray()):
         """v^{n+1}, rho^{n+1} with the new velocity (+ delta-SPH diffusion), grad v, XSPH and r^{n+1}
         (physics.md 3.3, 3.5, 3.7, 4.2)."""
         eta2 = ti.static(ETA2 * self.h * self.h)
@@ -575,6 +599,7 @@ class Simulation:
         c_over_h = ti.static(self.w_norm / self.h)
         self.first_out[None] = self.n
         self._reset_stats((RHO_ERR, CHECKSUM, N_OUT))
+        self._reset_box()
         for i in range(self.nf):  # the kick v^{n+1} = v^n + dt a^n, once per particle
             self.v_n[i] = self.v[i] + dt * self.acc[i]
         for a in range(self.nf):
@@ -613,14 +638,16 @@ class Simulation:
             x1 = self.fgrid.wrap(xa + dt_ * (va1 + eps * xs))
             self.grad_v_n[a] = G
             self._write_next(a, x1, va1, rho1)
-        self._pack_stats((RHO_ERR, CHECKSUM, N_OUT))
+        self._pack_stats((RHO_ERR, CHECKSUM, N_OUT), stats)
 
     @ti.kernel
-    def _advance_verlet(self, dt: float, eps_xsph: float, euler: ti.i32, with_delta: ti.i32):
+    def _advance_verlet(self, dt: float, eps_xsph: float, euler: ti.i32, with_delta: ti.i32,
+                        stats: ti.types.ndarray()):
         """The one-pass Verlet scheme (physics.md 3.7; integrator.py): per particle, no neighbour loop.
         The delta-SPH diffusion enters lagged (integrator.py): rho_prev of the next step is rho^n + 2 dt D_diff^n."""
         self.first_out[None] = self.n
         self._reset_stats((RHO_ERR, CHECKSUM, N_OUT))
+        self._reset_box()
         for a in range(self.nf):
             dt_, eps, wd = dt, eps_xsph, with_delta
             va, acc, D = self.v[a], self.acc[a], self.drho[a]
@@ -638,7 +665,7 @@ class Simulation:
             self.v_n[a] = va1
             self.v_prev_n[a], self.rho_prev_n[a] = va, self.rho[a] + 2.0 * dt_ * D_diff
             self._write_next(a, x1, va1, rho1)
-        self._pack_stats((RHO_ERR, CHECKSUM, N_OUT))
+        self._pack_stats((RHO_ERR, CHECKSUM, N_OUT), stats)
 
     @ti.func
     def _write_next(self, a, x1, va1, rho1):
@@ -647,6 +674,7 @@ class Simulation:
         self.m_n[a], self.kind_n[a], self.pid_n[a] = self.m[a], self.kind[a], self.pid[a]
         ti.atomic_max(self.red[RHO_ERR][None], ti.abs(rho1 / self.rho0 - 1.0))
         self.red[CHECKSUM][None] += x1.sum() + va1.sum() + rho1 / self.rho0
+        self._grow_box(x1)
         out = False
         for k in ti.static(range(self.dim)):
             if ti.static(not self.periodic[k]):
@@ -661,10 +689,10 @@ class Simulation:
             self.red[k][None] = 0.0
 
     @ti.func
-    def _pack_stats(self, slots: ti.template()):
-        """Copy the 0-D reductions into `stats` (a serial task at the end of the kernel)."""
+    def _pack_stats(self, slots: ti.template(), stats: ti.template()):
+        """Copy the 0-D reductions into the kernel's `stats` array (a serial task at the end of the kernel)."""
         for k in ti.static(slots):
-            self.stats[k] = self.red[k][None]
+            stats[k] = self.red[k][None]
 
     # ------------------------------------------------------------ stepping
     def step(self, dt_max=None) -> float:
@@ -674,11 +702,12 @@ class Simulation:
         c = self._coefficients()
         if c["use_sps"] and not self.grad_valid:
             self._refresh_grad()
-        self._timed("prepass", self._prepass, c["cs_delta2"], c["use_sps"])
-        forces = self._forces_half if (c["one_pass"] and self.half_pairs) else self._forces
+        half = bool(c["one_pass"]) and self.half_pairs
+        self._timed("prepass", self._prepass, c["cs_delta2"], c["use_sps"], c["one_pass"] if half else 0)
+        forces = self._forces_half if half else self._forces
         self._timed("forces", forces, c["nu_m"], c["use_sps"], c["div_v"], c["eps_xsph"], c["delta_coeff"],
-                    c["one_pass"])
-        st = self.stats.to_numpy()
+                    c["one_pass"], self.stats)
+        st = self.stats
         a_max, v_max = float(st[A_MAX]), float(st[V_MAX])
         nu_max = c["nu_m"] + float(st[NU_MAX])
         for name, val in (("max |a|", a_max), ("max |v|", v_max)):
@@ -696,11 +725,11 @@ class Simulation:
         if c["one_pass"]:
             euler = self.verlet_steps % VERLET_EULER_EVERY == 0
             self._timed("update", self._advance_verlet, dt, c["eps_xsph"], 1 if euler else 0,
-                        1 if c["one_pass"] & WITH_DELTA else 0)
+                        1 if c["one_pass"] & WITH_DELTA else 0, self.stats)
             self.verlet_steps = 1 if euler else self.verlet_steps + 1
             self.grad_valid = bool(c["one_pass"] & WITH_GRAD)
         else:
-            self._timed("update", self._update, dt, c["eps_xsph"], c["delta_coeff"])
+            self._timed("update", self._update, dt, c["eps_xsph"], c["delta_coeff"], self.stats)
             self.verlet_steps = 0  # a later switch to Verlet starts with an Euler step
             self.grad_valid = True
         self._check(dt)
@@ -730,7 +759,7 @@ class Simulation:
         self.phase_time[phase] += time.perf_counter() - t0
 
     def _check(self, dt):
-        st = self.stats.to_numpy()
+        st = self.stats
         t1, s1 = self.t + dt, self.step_count + 1
         if not math.isfinite(float(st[CHECKSUM])):
             raise DivergenceError(t1, s1, "fluid state", "NaN or inf", self._hint())
@@ -773,10 +802,10 @@ class Simulation:
         if not self.grad_valid:
             self._refresh_grad()
         c = self._coefficients()
-        self._prepass(c["cs_delta2"], c["use_sps"])  # p of walls and nu_t for the current parameters
+        self._prepass(c["cs_delta2"], c["use_sps"], 0)  # p of walls and nu_t for the current parameters
         return Snapshot(t=self.t, step=self.step_count, dt=self.dt_cfl or self.dt, x=by_id(self.x), v=by_id(self.v),
                         rho=by_id(self.rho), p=by_id(self.p), nu_t=by_id(self.nu_t),
-                        kind=by_id(self.kind).astype(np.int8), acc=by_id(self.acc), grad_v=by_id(self.grad_v),
+                        kind=by_id(self.kind).astype(np.int8), acc=by_id(self.acc_last), grad_v=by_id(self.grad_v),
                         params={**self.params.as_dict(), "visc_mult_effective": self.params.effective_visc_mult})
 
     def evaluate_acceleration(self) -> np.ndarray:
@@ -784,14 +813,14 @@ class Simulation:
         if not self.grad_valid:
             self._refresh_grad()
         c = self._coefficients()
-        self._prepass(c["cs_delta2"], c["use_sps"])
-        self._forces(c["nu_m"], c["use_sps"], c["div_v"], 0.0, 0.0, 0)
+        self._prepass(c["cs_delta2"], c["use_sps"], 0)
+        self._forces(c["nu_m"], c["use_sps"], c["div_v"], 0.0, 0.0, 0, self.stats)
         return self._by_id(self.acc)
 
     def _refresh_grad(self):
         """grad v of the current state into grad_v (after Verlet steps of a method that needed none)."""
-        self._prepass(0.0, 0)
-        self._update(0.0, 0.0, 0.0)  # dt = 0: grad v into grad_v_n, in the current (sorted) order
+        self._prepass(0.0, 0, 0)
+        self._update(0.0, 0.0, 0.0, self.stats)  # dt = 0: grad v into grad_v_n, in the current (sorted) order
         self._copy_grad()
         self.grad_valid = True
 
@@ -803,9 +832,9 @@ class Simulation:
     def density_rate(self) -> np.ndarray:
         """drho/dt of the density update (continuity with the current v, plus delta-SPH), by id, fluid only."""
         c = self._coefficients()
-        self._prepass(c["cs_delta2"], c["use_sps"])
+        self._prepass(c["cs_delta2"], c["use_sps"], 0)
         self.acc.fill(0.0)
-        self._update(0.0, 0.0, c["delta_coeff"])  # dt = 0: v^{n+1} = v^n, nothing moves
+        self._update(0.0, 0.0, c["delta_coeff"], self.stats)  # dt = 0: v^{n+1} = v^n, nothing moves
         d, pid = self.drho.to_numpy()[: self.nf], self.pid.to_numpy()[: self.nf]
         out = np.zeros(self.n, d.dtype)
         out[pid] = d
@@ -814,9 +843,9 @@ class Simulation:
     def fresh_velocity_gradient(self) -> np.ndarray:
         """grad v computed now from the current state (by id), for comparison with the stored, reused one."""
         c = self._coefficients()
-        self._prepass(c["cs_delta2"], c["use_sps"])
+        self._prepass(c["cs_delta2"], c["use_sps"], 0)
         self.acc.fill(0.0)
-        self._update(0.0, 0.0, 0.0)  # dt = 0: writes grad v of the current state into grad_v_n, moves nothing
+        self._update(0.0, 0.0, 0.0, self.stats)  # dt = 0: writes grad v of the current state into grad_v_n, moves nothing
         g, pid = self.grad_v_n.to_numpy()[: self.nf], self.pid_n.to_numpy()[: self.nf]
         out = np.zeros((self.n, self.dim, self.dim), g.dtype)
         out[pid] = g

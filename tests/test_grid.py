@@ -78,3 +78,31 @@ def test_particles_crossing_periodic_face_keep_their_neighbours():
     after = sim.neighbour_lists()
     assert all(np.array_equal(a, b) for a, b in zip(before, after))
     assert np.allclose(s.rho, 1000.0, rtol=1e-5)
+
+
+@pytest.mark.parametrize("serial", [True, False])
+def test_rebuilds_equal_a_counting_sort_as_the_particles_move(serial):
+    """Build after build, with the occupied cells moving up, down and spreading out, the cell table and the
+    order equal a numpy counting sort. The serial build scans only the cells occupied now or last time, and
+    neither build clears its counts, so a stale entry from an earlier build would show here."""
+    import taichi as ti
+    from solver.grid import NeighbourGrid
+    n, lo, hi = 300, (0.0, 0.0), (0.2, 0.6)
+    g = NeighbourGrid(2, lo, hi, (False, False), 0.01, n, serial_scatter=serial)
+    x = ti.Vector.field(2, ti.f32, n)
+    rng = np.random.default_rng(3)
+    for y0, y1 in ((0.0, 0.05), (0.3, 0.35), (0.1, 0.15), (0.0, 0.6), (0.55, 0.6), (0.0, 0.02)):
+        pts = np.stack([rng.uniform(0, 0.2, n), rng.uniform(y0, y1, n)], -1).astype(np.float32)
+        x.from_numpy(pts)
+        g.build(x, n)
+        c = np.minimum((pts / np.float32(0.02)).astype(int), np.array(g.n_axis) - 1)
+        lin = c[:, 0] + g.n_axis[0] * c[:, 1]
+        counts = np.bincount(lin, minlength=g.n_cells)
+        start = np.concatenate([[0], np.cumsum(counts)])
+        assert np.array_equal(g.cell_start.to_numpy(), start)
+        assert not g.cell_count.to_numpy().any()  # counted back down to 0, ready for the next build
+        perm = g.perm.to_numpy()
+        if serial:  # stable: by cell, then by index
+            assert np.array_equal(perm, np.argsort(lin, kind="stable"))
+        else:
+            assert np.array_equal(np.sort(lin[perm]), lin[perm]) and np.array_equal(np.sort(perm), np.arange(n))

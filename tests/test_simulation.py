@@ -75,6 +75,26 @@ def test_present_div_v_term_is_minus_v_div_v():
     assert np.abs(expected).max() > 0.1
 
 
+@pytest.mark.parametrize("integrator", ["symplectic", "verlet"])
+def test_snapshot_acceleration_is_the_last_steps_by_id(integrator):
+    """snapshot().acc is the acceleration the last step used, by particle id, although the step re-sorts the
+    particles by cell after computing it (fast, jittered particles: many change cells, and so index, in a step)."""
+    sc = scene.dam_break(0.0073)
+    rng = np.random.default_rng(11)
+    f = sc.kind == FLUID
+    sc.x[f] += 0.2 * sc.dx * rng.uniform(-1, 1, (f.sum(), 2))
+    sc.v[f] = 1.0 * rng.standard_normal((f.sum(), 2))
+    sim = Simulation(sc, Params(method="sph", integrator=integrator))
+    for _ in range(3):
+        sim.step()
+    expected = sim.evaluate_acceleration()
+    pid0 = sim.pid.to_numpy()[: sim.nf].copy()
+    sim.step()
+    assert not np.array_equal(sim.pid.to_numpy()[: sim.nf], pid0)  # the step did reorder
+    got = sim.snapshot().acc
+    assert np.allclose(got, expected, rtol=1e-5, atol=1e-5 * np.abs(expected).max())
+
+
 def test_cs_and_method_changes_act_at_the_next_step():
     """The SPS acceleration scales with C_S^2; a method switch changes the next step's accelerations."""
     sc = random_box(seed=7)
@@ -363,12 +383,13 @@ def test_each_pair_once_equals_both_sides(method, delta_sph):
     sim = Simulation(sc, Params(method=method, integrator="verlet", delta_sph=delta_sph))
     assert sim.half_pairs  # 2D, no periodic axis: the step uses it
     c = sim._coefficients()
-    sim._prepass(c["cs_delta2"], c["use_sps"])
     out = []
-    for forces in (sim._forces, sim._forces_half):
-        forces(c["nu_m"], c["use_sps"], c["div_v"], c["eps_xsph"], c["delta_coeff"], c["one_pass"])
+    for forces, zero_sums in ((sim._forces, 0), (sim._forces_half, c["one_pass"])):  # the step's prepass for each
+        sim._prepass(c["cs_delta2"], c["use_sps"], zero_sums)
+        forces(c["nu_m"], c["use_sps"], c["div_v"], c["eps_xsph"], c["delta_coeff"], c["one_pass"], sim.stats)
         out.append({k: getattr(sim, k).to_numpy()[: sim.nf].copy() for k in ("acc", "drho", "drho_diff", "grad_v_n",
-                                                                               "xs", "stats")})
+                                                                               "xs")})
+        out[-1]["stats"] = sim.stats.copy()
     for k, full in out[0].items():
         assert np.abs(out[1][k] - full).max() <= 2e-6 * (np.abs(full).max() + 1e-30), k
     assert np.abs(out[0]["acc"]).max() > 1.0 and np.abs(out[0]["drho"]).max() > 1.0  # nothing trivially zero
