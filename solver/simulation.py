@@ -4,12 +4,13 @@ Knows nothing of windows or files. Fluid particles occupy indices [0, n_fluid)
 and are re-sorted by cell every step; the fixed wall particles follow, sorted once
 into a grid of their own, so a tall tank costs nothing where no water is. Each
 neighbour loop scans the fluid grid, then the wall grid (ti.static: the kind of
-neighbour is known at compile time). One step is five kernel launches:
+neighbour is known at compile time). One step is six kernel launches (the sort is two), nine (Verlet) or ten parallel
+loops in 2D on the CPU (starting one costs about 0.08 ms here: docs/benchmarks.md, session 7):
 
     _prepass  walls: Adami pressure, density, ghost velocity (3.6); fluid: nu_t and T (3.5)
     _forces   fluid: a(r^n, rho^n, v^n) = g + pressure + laminar + SPS - v div v (3.4); in 2D without
-              periodic axes on the CPU the Verlet step uses _forces_half, which evaluates each fluid pair once
-    (host)    dt from the reductions of _forces (3.7)
+              periodic axes on the CPU the step uses _forces_half, which evaluates each fluid pair once
+    (host)    dt from the reductions of _forces, which it writes into the numpy array `stats` (3.7)
     _update   fluid: v^{n+1}, rho^{n+1} = rho^n + dt D(r^n, v^{n+1}), grad v for the next
               step, XSPH, r^{n+1}  -> written to the *_n buffers (3.3, 3.5, 3.7)
     (host)    divergence check; on failure the state of step n is still in place
@@ -46,6 +47,7 @@ ETA2 = 0.01  # Morris et al. (1997) regulariser eta^2 = 0.01 h^2 (physics.md 3.4
 HALF_CHUNK = 8  # cells of a row per task of _forces_half (8: fastest of 4, 8, 16 at 40k, 2 threads; docs/benchmarks.md)
 # bits of _forces' compile-time `one_pass` option: the Verlet pass and which of its extra terms it sums
 ONE_PASS, WITH_GRAD, WITH_XSPH, WITH_DELTA = 1, 2, 4, 8
+CLEAR_SUMS = 16  # _prepass's zero_sums: clear the sums of _forces_half (with its one_pass bits)
 # slots of the reduction vector `stats`
 A_MAX, V_MAX, NU_MAX, RHO_ERR, CHECKSUM, N_OUT, N_STATS = 0, 1, 2, 3, 4, 5, 8
 
@@ -112,7 +114,7 @@ class Simulation:
                                    reach=grid_reach)
         self.wgrid = NeighbourGrid(*grid_args, self.nw, offset=self.nf, serial_scatter=True, reach=grid_reach)
         self.grids = ((0, self.fgrid), (1, self.wgrid))  # iterated with ti.static in the pair loops
-        # the Verlet pass evaluates each fluid pair once where rows of cells of 2h can be tasks (_forces_half)
+        # the force pass evaluates each fluid pair once where rows of cells of 2h can be tasks (_forces_half)
         self.half_pairs = d == 2 and not any(self.periodic) and self.fgrid.reach == 1 and self.arch == "cpu"
         self.half_chunk = HALF_CHUNK
         self.n_workers = backend.threads() or (os.cpu_count() or 1) if self.arch == "cpu" else 1
@@ -275,8 +277,8 @@ class Simulation:
     # ------------------------------------------------------------ kernels
     @ti.kernel
     def _prepass(self, cs_delta2: float, use_sps: ti.i32, zero_sums: ti.template()):
-        """Fluid: nu_t and T = 2 rho nu_t S (3.5). Walls: Adami state (physics.md 3.6). zero_sums (the bits of
-        _forces_half's one_pass, 0 for none): also clear the sums that _forces_half adds to.
+        """Fluid: nu_t and T = 2 rho nu_t S (3.5). Walls: Adami state (physics.md 3.6). zero_sums (CLEAR_SUMS
+        with _forces_half's one_pass bits, 0 for none): also clear the sums that _forces_half adds to.
         One parallel loop over the fluid particles and the wall cells (starting a parallel task costs about
         0.08 ms on this VM), dealt out as in _forces_half so that each thread gets its share of the walls."""
         n_items = ti.static(self.nf + self.n_wall_cells)
@@ -292,7 +294,7 @@ class Simulation:
                 self.nu_t[a] = nu_t
                 self.tau_r2[a] = T * inv_rho * inv_rho
                 self._pair_factors(a, inv_rho)
-                if ti.static(zero_sums):
+                if ti.static(zero_sums & CLEAR_SUMS):
                     self.acc[a] = ti.Vector.zero(float, self.dim)
                     self.drho[a] = 0.0
                     if ti.static(zero_sums & WITH_DELTA):
@@ -454,7 +456,7 @@ class Simulation:
     @ti.kernel
     def _forces_half(self, nu_m: float, use_sps: ti.i32, div_v: ti.i32, eps_xsph: float, delta_coeff: float,
                      one_pass: ti.template(), stats: ti.types.ndarray()):
-        """_forces of the Verlet pass (one_pass) in 2D without periodic axes on the CPU, each fluid pair evaluated
+        """_forces (either integrator; one_pass as there) in 2D without periodic axes on the CPU, each fluid pair evaluated
         once: every pair term of physics.md 3.3 - 3.5 is odd or even under a <-> b (gW_ba = -gW_ab, r_ba = -r_ab),
         so b receives -m_a F or +m_a C where a receives m_b F or m_b C. A particle pairs with the later particles
         of its own cell and the cell to its right, and with the three cells above. A task is a chunk of
@@ -702,8 +704,8 @@ class Simulation:
         c = self._coefficients()
         if c["use_sps"] and not self.grad_valid:
             self._refresh_grad()
-        half = bool(c["one_pass"]) and self.half_pairs
-        self._timed("prepass", self._prepass, c["cs_delta2"], c["use_sps"], c["one_pass"] if half else 0)
+        half = self.half_pairs
+        self._timed("prepass", self._prepass, c["cs_delta2"], c["use_sps"], (c["one_pass"] | CLEAR_SUMS) if half else 0)
         forces = self._forces_half if half else self._forces
         self._timed("forces", forces, c["nu_m"], c["use_sps"], c["div_v"], c["eps_xsph"], c["delta_coeff"],
                     c["one_pass"], self.stats)

@@ -5,6 +5,7 @@ import pytest
 from solver import DivergenceError, Params, Simulation, scene
 from solver import kernel as K
 from solver.errors import ConfigError
+from solver.simulation import CLEAR_SUMS
 from solver.scene import FLUID, Scene, lattice
 
 
@@ -370,21 +371,24 @@ def test_verlet_state_loaded_into_a_symplectic_run_then_switched_resumes_exactly
     np.testing.assert_array_equal(a.state()["v"], b.state()["v"])
 
 
-@pytest.mark.parametrize("method,delta_sph", [("sph", 0.0), ("present", 0.1), ("xsph", 0.1)])
-def test_each_pair_once_equals_both_sides(method, delta_sph):
-    """The 2D Verlet pass that evaluates each fluid pair once (_forces_half) gives what the pass over both
-    sides gives (_forces), to f32 round-off: accelerations, density rate, delta-SPH, grad v, XSPH, reductions.
+@pytest.mark.parametrize("method,delta_sph,integrator", [("sph", 0.0, "verlet"), ("present", 0.1, "verlet"),
+                                                        ("xsph", 0.1, "verlet"), ("sph", 0.0, "symplectic"),
+                                                        ("present", 0.0, "symplectic")])
+def test_each_pair_once_equals_both_sides(method, delta_sph, integrator):
+    """The 2D force pass that evaluates each fluid pair once (_forces_half) gives what the pass over both
+    sides gives (_forces), to f32 round-off: accelerations, density rate, delta-SPH, grad v, XSPH, reductions
+    (Verlet: the one pass and its extra terms; symplectic: the force pass before _update).
     A jittered, moving dam-break column: walls, a free surface and every term."""
     sc = scene.dam_break(0.0073)
     rng = np.random.default_rng(5)
     f = sc.kind == FLUID
     sc.x[f] += 0.15 * sc.dx * rng.uniform(-1, 1, (f.sum(), 2))
     sc.v[f] = 0.3 * rng.standard_normal((f.sum(), 2))
-    sim = Simulation(sc, Params(method=method, integrator="verlet", delta_sph=delta_sph))
+    sim = Simulation(sc, Params(method=method, integrator=integrator, delta_sph=delta_sph))
     assert sim.half_pairs  # 2D, no periodic axis: the step uses it
     c = sim._coefficients()
     out = []
-    for forces, zero_sums in ((sim._forces, 0), (sim._forces_half, c["one_pass"])):  # the step's prepass for each
+    for forces, zero_sums in ((sim._forces, 0), (sim._forces_half, c["one_pass"] | CLEAR_SUMS)):  # as the step does
         sim._prepass(c["cs_delta2"], c["use_sps"], zero_sums)
         forces(c["nu_m"], c["use_sps"], c["div_v"], c["eps_xsph"], c["delta_coeff"], c["one_pass"], sim.stats)
         out.append({k: getattr(sim, k).to_numpy()[: sim.nf].copy() for k in ("acc", "drho", "drho_diff", "grad_v_n",
@@ -393,7 +397,7 @@ def test_each_pair_once_equals_both_sides(method, delta_sph):
     for k, full in out[0].items():
         assert np.abs(out[1][k] - full).max() <= 2e-6 * (np.abs(full).max() + 1e-30), k
     assert np.abs(out[0]["acc"]).max() > 1.0 and np.abs(out[0]["drho"]).max() > 1.0  # nothing trivially zero
-    if method == "present":  # the only variant whose pass writes grad v (sph and xsph leave it as it was)
+    if method == "present" and integrator == "verlet":  # the only variant whose pass writes grad v (sph and xsph leave it as it was)
         assert np.abs(out[0]["grad_v_n"]).max() > 1.0
     if method == "xsph":
         assert np.abs(out[0]["xs"]).max() > 0.01
