@@ -16,6 +16,8 @@ fluid particles), split 2 x 2 per level for 40k and 161k (developed-flow geometr
 simulating each size to 0.4 s). 3D: the column periodic across, 12 particles across, about
 10k, 50k and 150k, from t = 0 after warm-up steps. Each cell times REPEATS runs of its
 steps back to back and keeps the median and the range (this shared VM varied 1.8 x within an hour).
+Beside each cell, a fixed compute-bound loop is timed before and after it (machine_probe, `probe_ms`):
+the VM's speed of that minute, to read the cell's rate against.
 Also the Taichi compile time cold (empty offline cache, a fresh process) and warm,
 and the cost per phase (prepass, forces, update, sort, rendering) at one size.
 """
@@ -40,7 +42,7 @@ from solver.errors import ConfigError
 METHODS = ("sph", "xsph", "present")
 SPEED_COLUMNS = ["dim", "method", "integrator", "n_fluid", "n_total", "steps", "wall_s", "particle_steps_per_s",
                  "wall_s_per_sim_s", "developed", "threads", "repeats", "particle_steps_per_s_min",
-                 "particle_steps_per_s_max"]
+                 "particle_steps_per_s_max", "probe_ms"]
 ACCURACY_COLUMNS = ["method", "dx", "n_fluid", "status", "t_end", "wall_s", "steps", "rms_Z", "shift_T",
                     "rms_Z_shifted", "rms_H"]
 STABILITY_COLUMNS = ["method", "visc_mult", "dx", "n_fluid", "status", "t_reached", "reason",
@@ -158,6 +160,8 @@ def _measure(sc, method, steps, warmup, developed, threads, profile=False, integ
     from solver import Params, Simulation
     sim = Simulation(sc, Params(method=method, integrator=integrator))
     sim.profile = profile
+    from .probe import machine_probe
+    probe_before = machine_probe()
     t0 = time.perf_counter()
     sim.step()
     first = time.perf_counter() - t0
@@ -173,6 +177,7 @@ def _measure(sc, method, steps, warmup, developed, threads, profile=False, integ
             sim.step()
         walls.append(time.perf_counter() - t0)
         spans.append(sim.t - ts)
+    probe_after = machine_probe()
     k = int(np.argsort(walls)[len(walls) // 2])  # the median run
     wall = walls[k]
     return {"dim": sc.dim, "method": method, "integrator": integrator, "n_fluid": sc.n_fluid, "n_total": sc.n, "steps": steps,
@@ -182,6 +187,7 @@ def _measure(sc, method, steps, warmup, developed, threads, profile=False, integ
             "particle_steps_per_s_runs": [sc.n_fluid * steps / w for w in walls],
             "particle_steps_per_s_min": sc.n_fluid * steps / max(walls),
             "particle_steps_per_s_max": sc.n_fluid * steps / min(walls),
+            "probe_ms": 0.5 * (probe_before + probe_after), "probe_ms_before_after": [probe_before, probe_after],
             "phase_ms": {k: 1e3 * v / (steps * repeats) for k, v in sim.phase_time.items()}}
 
 

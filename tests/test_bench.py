@@ -65,3 +65,5 @@ def test_speed_cell_reports_the_median_of_its_runs():
     assert mid == sc.n_fluid * rec["steps"] / rec["wall_s"]
     assert rec["wall_s_per_sim_s"] > 0
     assert sum(rec["phase_ms"].values()) > 0  # per step, over all 18 timed steps
+    before, after = rec["probe_ms_before_after"]
+    assert rec["probe_ms"] == 0.5 * (before + after) and 0 < before < 5e3 and 0 < after < 5e3
