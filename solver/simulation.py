@@ -12,7 +12,8 @@ loops in 2D on the CPU (starting one costs about 0.08 ms here: docs/benchmarks.m
               periodic axes on the CPU the step uses _forces_half, which evaluates each fluid pair once
     (host)    dt from the reductions of _forces, which it writes into the numpy array `stats` (3.7)
     _update   fluid: v^{n+1}, rho^{n+1} = rho^n + dt D(r^n, v^{n+1}), grad v for the next
-              step, XSPH, r^{n+1}  -> written to the *_n buffers (3.3, 3.5, 3.7)
+              step, XSPH, r^{n+1}  -> written to the *_n buffers (3.3, 3.5, 3.7); _update_half where
+              _forces_half is used
     (host)    divergence check; on failure the state of step n is still in place
     _sort     counting sort of the *_n buffers by cell into the state fields (grid.py), p = EOS(rho)
 
@@ -453,6 +454,48 @@ class Simulation:
             ti.atomic_max(self.red[NU_MAX][None], self.nu_t[a])
         self._pack_stats((A_MAX, V_MAX, NU_MAX), stats)
 
+    def _half_schedule(self, colour: int):
+        """Colour `colour` of the pair-once passes (compile time): (pk, pj, n_k, n_tasks, per, iterations).
+        Tasks are chunks of HALF_CHUNK cells of one row, every second chunk (from pk) of every second row
+        (from pj). A chunk writes its own cells, the first cell of the next chunk and the row above from one
+        cell left of it to that cell, so two chunks of one colour never write the same particle, nor (W cells
+        apart) the same cache line. Taichi's CPU backend splits a range-for into one contiguous part per
+        thread, and the water fills only the lowest rows: iteration t takes chunk u = (t % per) T + t // per,
+        so that each part holds every T-th chunk of the whole grid (T threads, per = ceil(n_tasks / T))."""
+        nx, ny = self.fgrid.n_axis[0], self.fgrid.n_axis[1]
+        n_chunks = (nx + self.half_chunk - 1) // self.half_chunk
+        pk, pj = colour % 2, colour // 2
+        n_k, n_j = (n_chunks - pk + 1) // 2, (ny - pj + 1) // 2
+        per = (n_k * n_j + self.n_workers - 1) // self.n_workers
+        return pk, pj, n_k, n_k * n_j, per, per * self.n_workers
+
+    @ti.func
+    def _half_chunk(self, t, colour: ti.template()):
+        """Row j and cells [cx0, cx1) of iteration t of a colour (_half_schedule); an empty range past the end."""
+        pk, pj, n_k, n_tasks, per, _ = ti.static(self._half_schedule(colour))
+        W, nx = ti.static(self.half_chunk, self.fgrid.n_axis[0])
+        u = (t % per) * self.n_workers + t // per
+        k, j = pk + 2 * (u % n_k), pj + 2 * (u // n_k)
+        cx0 = k * W
+        cx1 = ti.min(cx0 + W, nx)
+        if u >= n_tasks:
+            j, cx1 = 0, cx0
+        return j, cx0, cx1
+
+    @ti.func
+    def _half_segment(self, a, cx, j, seg):
+        """Partners b of particle a (cell cx of row j) in a pair-once pass: seg 0, the later particles of a's own
+        cell and the cell to its right; seg 1, the three cells above. Returns the index range [b0, b1)."""
+        nx, ny = ti.static(self.fgrid.n_axis[0], self.fgrid.n_axis[1])
+        x_lo, x_hi = ti.max(cx - 1, 0), ti.min(cx + 1, nx - 1)
+        b0, b1 = a + 1, self.fgrid.cell_start[j * nx + x_hi + 1]
+        if seg == 1:
+            b0, b1 = 0, 0
+            if j + 1 < ny:
+                b0 = self.fgrid.cell_start[(j + 1) * nx + x_lo]
+                b1 = self.fgrid.cell_start[(j + 1) * nx + x_hi + 1]
+        return b0, b1
+
     @ti.kernel
     def _forces_half(self, nu_m: float, use_sps: ti.i32, div_v: ti.i32, eps_xsph: float, delta_coeff: float,
                      one_pass: ti.template(), stats: ti.types.ndarray()):
@@ -470,31 +513,15 @@ class Simulation:
         tiny2 = ti.static(1e-12 * self.h * self.h)
         inv_h = ti.static(1.0 / self.h)
         c_over_h = ti.static(self.w_norm / self.h)
-        nx, ny = ti.static(self.fgrid.n_axis[0], self.fgrid.n_axis[1])
+        nx = ti.static(self.fgrid.n_axis[0])
         for k in ti.static((A_MAX, V_MAX, NU_MAX)):
             self.red[k][None] = 0.0
-        W = ti.static(self.half_chunk)
-        n_chunks = ti.static((nx + self.half_chunk - 1) // self.half_chunk)
         for colour in ti.static(range(4)):
-            # chunks of W cells of a row, every second chunk of every second row: a chunk writes its own cells,
-            # the first cell of the next chunk and the row above from one cell left of it to that cell, so two
-            # chunks of one colour never write the same particle, nor (W cells apart) the same cache line
-            pk, pj = ti.static(colour % 2, colour // 2)
-            n_k, n_j = ti.static((n_chunks - pk + 1) // 2, (ny - pj + 1) // 2)
-            # Taichi's CPU backend splits a range-for into one contiguous part per thread, and the water fills
-            # only the lowest rows: iteration t takes chunk u = (t % per) T + t // per, so that each part holds
-            # every T-th chunk of the whole grid (T threads, per = ceil(n / T)) and the parts get equal work
-            n_tasks = ti.static(n_k * n_j)
-            per = ti.static((n_k * n_j + self.n_workers - 1) // self.n_workers)
-            for t in range(per * self.n_workers):
+            for t in range(ti.static(self._half_schedule(colour)[-1])):
                 nu, sps, eps, dc = nu_m, use_sps, eps_xsph, delta_coeff  # loop-local copies (see _forces)
-                u = (t % per) * self.n_workers + t // per
-                k, j = pk + 2 * (u % n_k), pj + 2 * (u // n_k)
-                if u >= n_tasks:
-                    j = ny  # past the last row: an empty task
-                row, row_up = j * nx, (j + 1) * nx
-                for cx in range(k * W, ti.min((k + 1) * W, nx) if j < ny else k * W):
-                    for a in range(self.fgrid.cell_start[row + cx], self.fgrid.cell_start[row + cx + 1]):
+                j, cx0, cx1 = self._half_chunk(t, colour)
+                for cx in range(cx0, cx1):
+                    for a in range(self.fgrid.cell_start[j * nx + cx], self.fgrid.cell_start[j * nx + cx + 1]):
                         xa, va, rho_a, m_a = self.x[a], self.v[a], self.rho[a], self.m[a]
                         pa_r2, inv_rho_a, Ta_r2 = self.p_r2[a], self.inv_rho[a], self.tau_r2[a]
                         V_a = m_a * inv_rho_a
@@ -502,15 +529,8 @@ class Simulation:
                         D, D_diff = 0.0, 0.0
                         G = ti.Matrix.zero(float, self.dim, self.dim)
                         xs = ti.Vector.zero(float, self.dim)
-                        x_lo, x_hi = ti.max(cx - 1, 0), ti.min(cx + 1, nx - 1)
                         for seg in range(2):
-                            # 0: a's own cell after a, and the cell to the right; 1: the three cells above
-                            b0, b1 = a + 1, self.fgrid.cell_start[row + x_hi + 1]
-                            if seg == 1:
-                                b0, b1 = 0, 0
-                                if j + 1 < ny:
-                                    b0 = self.fgrid.cell_start[row_up + x_lo]
-                                    b1 = self.fgrid.cell_start[row_up + x_hi + 1]
+                            b0, b1 = self._half_segment(a, cx, j, seg)
                             for b in range(b0, b1):
                                 r_ab = xa - self.x[b]
                                 r2 = r_ab.norm_sqr()
@@ -643,6 +663,87 @@ class Simulation:
         self._pack_stats((RHO_ERR, CHECKSUM, N_OUT), stats)
 
     @ti.kernel
+    def _update_half(self, dt: float, eps_xsph: float, delta_coeff: float, stats: ti.types.ndarray()):
+        """_update in 2D without periodic axes on the CPU, each fluid pair evaluated once (as _forces_half):
+        continuity and grad v are even under a <-> b (b gets +m_a C, +V_a O), XSPH and delta-SPH odd.
+        tests/test_simulation.py checks it against _update."""
+        eta2 = ti.static(ETA2 * self.h * self.h)
+        support2 = ti.static((K.SUPPORT * self.h) ** 2)  # compile-time constants (see _forces)
+        tiny2 = ti.static(1e-12 * self.h * self.h)
+        inv_h = ti.static(1.0 / self.h)
+        c_over_h = ti.static(self.w_norm / self.h)
+        nx = ti.static(self.fgrid.n_axis[0])
+        self.first_out[None] = self.n
+        self._reset_stats((RHO_ERR, CHECKSUM, N_OUT))
+        self._reset_box()
+        for i in range(self.nf):  # the kick v^{n+1} = v^n + dt a^n, once per particle; the sums from zero
+            self.v_n[i] = self.v[i] + dt * self.acc[i]
+            self.drho[i] = 0.0
+            self.grad_v_n[i] = ti.Matrix.zero(float, self.dim, self.dim)
+            self.xs[i] = ti.Vector.zero(float, self.dim)
+        for colour in ti.static(range(4)):
+            for t in range(ti.static(self._half_schedule(colour)[-1])):
+                eps, dc = eps_xsph, delta_coeff  # loop-local copies of the arguments (see _forces)
+                j, cx0, cx1 = self._half_chunk(t, colour)
+                for cx in range(cx0, cx1):
+                    for a in range(self.fgrid.cell_start[j * nx + cx], self.fgrid.cell_start[j * nx + cx + 1]):
+                        xa, rho_a, m_a, va1 = self.x[a], self.rho[a], self.m[a], self.v_n[a]
+                        V_a = m_a * self.inv_rho[a]
+                        D = 0.0
+                        G = ti.Matrix.zero(float, self.dim, self.dim)
+                        xs = ti.Vector.zero(float, self.dim)
+                        for seg in range(2):
+                            b0, b1 = self._half_segment(a, cx, j, seg)
+                            for b in range(b0, b1):
+                                r_ab = xa - self.x[b]
+                                r2 = r_ab.norm_sqr()
+                                if tiny2 < r2 < support2:
+                                    q, gW = K.grad_w(r_ab, r2, inv_h, c_over_h)
+                                    m_b, V_b, v_ab = self.m[b], self.m[b] * self.inv_rho[b], va1 - self.v_n[b]
+                                    C = terms.continuity(1.0, v_ab, gW)  # even
+                                    O = terms.velocity_gradient(1.0, v_ab, gW)  # even
+                                    if dc != 0.0:  # odd, with V of the partner
+                                        Dd = terms.density_diffusion(1.0, rho_a - self.rho[b],
+                                                                     ti.Vector(self.rho_h_grad).dot(r_ab), r_ab, r2,
+                                                                     eta2, gW, dc)
+                                        D += V_b * Dd
+                                        self.drho[b] = self.drho[b] - V_a * Dd
+                                    D += m_b * C
+                                    G += V_b * O
+                                    self.drho[b] = self.drho[b] + m_a * C  # plain read-modify-write (see _forces_half)
+                                    self.grad_v_n[b] = self.grad_v_n[b] + V_a * O
+                                    if eps != 0.0:  # odd
+                                        X = terms.xsph(1.0, rho_a, self.rho[b], -v_ab, K.w(q, self.w_norm))
+                                        xs += m_b * X
+                                        self.xs[b] = self.xs[b] - m_a * X
+                        self.drho[a] = self.drho[a] + D
+                        self.grad_v_n[a] = self.grad_v_n[a] + G
+                        self.xs[a] = self.xs[a] + xs
+        for a in range(self.nf):  # wall neighbours (one-sided), then rho^{n+1} and r^{n+1} (physics.md 3.7)
+            dt_, eps = dt, eps_xsph
+            xa, rho_a, va1 = self.x[a], self.rho[a], self.v_n[a]
+            D = self.drho[a]
+            G = self.grad_v_n[a]
+            ca = self.fgrid.cell_coord(xa)
+            for s in range(self.wgrid.n_segments):
+                b0, b1 = self.wgrid.segment(ca, s)
+                for b in range(b0, b1):
+                    r_ab = xa - self.x[b]
+                    r2 = r_ab.norm_sqr()
+                    if tiny2 < r2 < support2:
+                        q, gW = K.grad_w(r_ab, r2, inv_h, c_over_h)
+                        m_b = self.m[b]
+                        D += terms.continuity(m_b, va1 - self.v[b], gW)  # the wall's own velocity
+                        if self.kind[b] == WALL:  # no-slip: ghost velocity; slip: zero gradient
+                            G += terms.velocity_gradient(m_b * self.inv_rho[b], va1 - self.v_ghost[b], gW)
+            rho1 = rho_a + dt_ * D
+            self.drho[a] = D  # the density rate applied (overwrites _forces' kinematic one)
+            x1 = self.fgrid.wrap(xa + dt_ * (va1 + eps * self.xs[a]))
+            self.grad_v_n[a] = G
+            self._write_next(a, x1, va1, rho1)
+        self._pack_stats((RHO_ERR, CHECKSUM, N_OUT), stats)
+
+    @ti.kernel
     def _advance_verlet(self, dt: float, eps_xsph: float, euler: ti.i32, with_delta: ti.i32,
                         stats: ti.types.ndarray()):
         """The one-pass Verlet scheme (physics.md 3.7; integrator.py): per particle, no neighbour loop.
@@ -731,7 +832,8 @@ class Simulation:
             self.verlet_steps = 1 if euler else self.verlet_steps + 1
             self.grad_valid = bool(c["one_pass"] & WITH_GRAD)
         else:
-            self._timed("update", self._update, dt, c["eps_xsph"], c["delta_coeff"], self.stats)
+            update = self._update_half if half else self._update
+            self._timed("update", update, dt, c["eps_xsph"], c["delta_coeff"], self.stats)
             self.verlet_steps = 0  # a later switch to Verlet starts with an Euler step
             self.grad_valid = True
         self._check(dt)

@@ -405,6 +405,34 @@ def test_each_pair_once_equals_both_sides(method, delta_sph, integrator):
         assert np.abs(out[0]["drho_diff"]).max() > 1.0
 
 
+@pytest.mark.parametrize("method,delta_sph", [("sph", 0.0), ("present", 0.1), ("xsph", 0.1)])
+def test_each_pair_once_update_equals_both_sides(method, delta_sph):
+    """The symplectic step's second pass evaluated once per fluid pair (_update_half) gives what _update gives,
+    to f32 round-off: v, rho and r of step n+1, the density rate, grad v and the reductions."""
+    sc = scene.dam_break(0.0073)
+    rng = np.random.default_rng(6)
+    f = sc.kind == FLUID
+    sc.x[f] += 0.15 * sc.dx * rng.uniform(-1, 1, (f.sum(), 2))
+    sc.v[f] = 0.3 * rng.standard_normal((f.sum(), 2))
+    sim = Simulation(sc, Params(method=method, integrator="symplectic", delta_sph=delta_sph))
+    c = sim._coefficients()
+    sim._prepass(c["cs_delta2"], c["use_sps"], 0)
+    sim._forces(c["nu_m"], c["use_sps"], c["div_v"], 0.0, 0.0, 0, sim.stats)
+    out = []
+    for update in (sim._update, sim._update_half):
+        update(2e-4, c["eps_xsph"], c["delta_coeff"], sim.stats)
+        out.append({k: getattr(sim, k).to_numpy()[: sim.nf].copy() for k in ("v_n", "rho_n", "x_n", "drho",
+                                                                               "grad_v_n")})
+        out[-1]["stats"] = sim.stats.copy()
+    for k, full in out[0].items():
+        scale = np.abs(full).max() + 1e-30
+        assert np.abs(out[1][k] - full).max() <= 2e-6 * scale, k
+    assert np.abs(out[0]["drho"]).max() > 1.0 and np.abs(out[0]["grad_v_n"]).max() > 1.0
+    x0 = sim.x.to_numpy()[: sim.nf]
+    moved = out[0]["x_n"] - x0
+    assert np.abs(out[1]["x_n"] - x0 - moved).max() <= 1e-4 * np.abs(moved).max()  # the displacement itself
+
+
 def test_each_pair_once_only_where_rows_can_be_tasks():
     assert not Simulation(shear_scene(), Params(integrator="verlet")).half_pairs  # periodic x
     assert not Simulation(scene.dam_break(0.02, dim=3), Params(integrator="verlet")).half_pairs
@@ -414,11 +442,14 @@ SAME_ORDER = """
 import sys, numpy as np
 from solver import backend, Params, Simulation, scene
 backend.init("cpu", "f32", int(sys.argv[1]))
-sim = Simulation(scene.dam_break(0.0073), Params(method="present", integrator="verlet", delta_sph=0.1))
-assert sim.half_pairs
-sim.advance_to(0.02)
-s = sim.snapshot()
-np.savez(sys.argv[2], x=s.x, v=s.v, rho=s.rho)
+out = {}
+for integrator in ("verlet", "symplectic"):
+    sim = Simulation(scene.dam_break(0.0073), Params(method="present", integrator=integrator, delta_sph=0.1))
+    assert sim.half_pairs
+    sim.advance_to(0.02)
+    s = sim.snapshot()
+    out.update({f"{integrator}_x": s.x, f"{integrator}_v": s.v, f"{integrator}_rho": s.rho})
+np.savez(sys.argv[2], **out)
 """
 
 
@@ -433,5 +464,5 @@ def test_each_pair_once_is_bit_identical_on_1_and_2_threads(tmp_path):
         f = tmp_path / f"t{threads}.npz"
         subprocess.run([sys.executable, "-c", SAME_ORDER, str(threads), str(f)], cwd=root, check=True, timeout=300)
         out.append(np.load(f))
-    for k in ("x", "v", "rho"):
+    for k in out[0].files:  # x, v, rho after Verlet and after symplectic steps
         assert np.array_equal(out[0][k], out[1][k]), k
