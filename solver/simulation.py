@@ -45,6 +45,9 @@ from .params import Params
 from .scene import FLUID, WALL, WALL_SLIP, Scene
 
 ETA2 = 0.01  # Morris et al. (1997) regulariser eta^2 = 0.01 h^2 (physics.md 3.4)
+# fluid particles from which the step evaluates each pair once: A/B on 2 threads, sph, the pair-once passes
+# against both sides: 3.2k 24 - 32 % slower, 10k level, 40k 5 - 8 % faster (1 thread: level to 10k; docs/benchmarks.md)
+HALF_MIN_FLUID = 20_000
 HALF_CHUNK = 8  # cells of a row per task of _forces_half (8: fastest of 4, 8, 16 at 40k, 2 threads; docs/benchmarks.md)
 # bits of _forces' compile-time `one_pass` option: the Verlet pass and which of its extra terms it sums
 ONE_PASS, WITH_GRAD, WITH_XSPH, WITH_DELTA = 1, 2, 4, 8
@@ -116,7 +119,9 @@ class Simulation:
         self.wgrid = NeighbourGrid(*grid_args, self.nw, offset=self.nf, serial_scatter=True, reach=grid_reach)
         self.grids = ((0, self.fgrid), (1, self.wgrid))  # iterated with ti.static in the pair loops
         # the force pass evaluates each fluid pair once where rows of cells of 2h can be tasks (_forces_half)
-        self.half_pairs = d == 2 and not any(self.periodic) and self.fgrid.reach == 1 and self.arch == "cpu"
+        self.half_capable = d == 2 and not any(self.periodic) and self.fgrid.reach == 1 and self.arch == "cpu"
+        # ... and worth it from HALF_MIN_FLUID on: its colours start 8 more parallel tasks a step
+        self.half_pairs = self.half_capable and self.nf >= HALF_MIN_FLUID
         self.half_chunk = HALF_CHUNK
         self.n_workers = backend.threads() or (os.cpu_count() or 1) if self.arch == "cpu" else 1
 

@@ -385,7 +385,7 @@ def test_each_pair_once_equals_both_sides(method, delta_sph, integrator):
     sc.x[f] += 0.15 * sc.dx * rng.uniform(-1, 1, (f.sum(), 2))
     sc.v[f] = 0.3 * rng.standard_normal((f.sum(), 2))
     sim = Simulation(sc, Params(method=method, integrator=integrator, delta_sph=delta_sph))
-    assert sim.half_pairs  # 2D, no periodic axis: the step uses it
+    assert sim.half_capable  # 2D, no periodic axis: the pass applies (the step uses it from HALF_MIN_FLUID on)
     c = sim._coefficients()
     out = []
     for forces, zero_sums in ((sim._forces, 0), (sim._forces_half, c["one_pass"] | CLEAR_SUMS)):  # as the step does
@@ -434,8 +434,11 @@ def test_each_pair_once_update_equals_both_sides(method, delta_sph):
 
 
 def test_each_pair_once_only_where_rows_can_be_tasks():
-    assert not Simulation(shear_scene(), Params(integrator="verlet")).half_pairs  # periodic x
-    assert not Simulation(scene.dam_break(0.02, dim=3), Params(integrator="verlet")).half_pairs
+    assert not Simulation(shear_scene(), Params(integrator="verlet")).half_capable  # periodic x
+    assert not Simulation(scene.dam_break(0.02, dim=3), Params(integrator="verlet")).half_capable
+    small = Simulation(scene.dam_break(0.0073))  # 800 fluid particles: the colours' tasks would cost more
+    assert small.half_capable and not small.half_pairs
+    assert Simulation(scene.dam_break(0.146 / 100)).half_pairs  # 20,000 fluid particles
 
 
 SAME_ORDER = """
@@ -445,7 +448,8 @@ backend.init("cpu", "f32", int(sys.argv[1]))
 out = {}
 for integrator in ("verlet", "symplectic"):
     sim = Simulation(scene.dam_break(0.0073), Params(method="present", integrator=integrator, delta_sph=0.1))
-    assert sim.half_pairs
+    assert sim.half_capable
+    sim.half_pairs = True  # below HALF_MIN_FLUID: switched on by hand to test it on a small scene
     sim.advance_to(0.02)
     s = sim.snapshot()
     out.update({f"{integrator}_x": s.x, f"{integrator}_v": s.v, f"{integrator}_rho": s.rho})
