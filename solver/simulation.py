@@ -286,13 +286,15 @@ class Simulation:
         """Fluid: nu_t and T = 2 rho nu_t S (3.5). Walls: Adami state (physics.md 3.6). zero_sums (CLEAR_SUMS
         with _forces_half's one_pass bits, 0 for none): also clear the sums that _forces_half adds to.
         One parallel loop over the fluid particles and the wall cells (starting a parallel task costs about
-        0.08 ms on this VM), dealt out as in _forces_half so that each thread gets its share of the walls."""
-        n_items = ti.static(self.nf + self.n_wall_cells)
-        per = ti.static((self.nf + self.n_wall_cells + self.n_workers - 1) // self.n_workers)
-        for t in range(per * self.n_workers):
-            i = (t % per) * self.n_workers + t // per
-            if i < self.nf:
-                a = i
+        0.08 ms on this VM). Taichi gives each thread one contiguous part of it (see _half_schedule): part p
+        holds the p-th slice of the fluid, then every T-th wall cell from p (the wet ones sit low in the tank)."""
+        n_w = ti.static(self.n_workers)
+        per_f = ti.static((self.nf + self.n_workers - 1) // self.n_workers)
+        per_w = ti.static((self.n_wall_cells + self.n_workers - 1) // self.n_workers)
+        for t in range((per_f + per_w) * n_w):
+            p, r = t // (per_f + per_w), t % (per_f + per_w)
+            a, k = p * per_f + r, (r - per_f) * n_w + p
+            if r < per_f and a < self.nf:
                 nu_t, T = 0.0, ti.Matrix.zero(float, self.dim, self.dim)
                 if use_sps != 0:
                     nu_t, T = terms.smagorinsky(self.grad_v[a], cs_delta2, self.rho[a])
@@ -309,8 +311,8 @@ class Simulation:
                         self.grad_v_n[a] = ti.Matrix.zero(float, self.dim, self.dim)
                     if ti.static(zero_sums & WITH_XSPH):
                         self.xs[a] = ti.Vector.zero(float, self.dim)
-            elif i < n_items:
-                self._wall_cell_state(i - self.nf)
+            elif r >= per_f and k < self.n_wall_cells:
+                self._wall_cell_state(k)
 
     @ti.func
     def _wall_cell_state(self, k):
