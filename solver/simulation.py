@@ -46,7 +46,7 @@ from .scene import FLUID, WALL, WALL_SLIP, Scene
 
 ETA2 = 0.01  # Morris et al. (1997) regulariser eta^2 = 0.01 h^2 (physics.md 3.4)
 # fluid particles from which the step evaluates each pair once: A/B on 2 threads, sph, the pair-once passes
-# against both sides: 3.2k 24 - 32 % slower, 10k level, 40k 5 - 8 % faster (1 thread: level to 10k; docs/benchmarks.md)
+# against both sides: 3.2k 23 - 32 % slower, 10k level, 40k 5 - 8 % faster (1 thread: level to 10k; docs/benchmarks.md)
 HALF_MIN_FLUID = 20_000
 HALF_CHUNK = 8  # cells of a row per task of _forces_half (8: fastest of 4, 8, 16 at 40k, 2 threads; docs/benchmarks.md)
 # bits of _forces' compile-time `one_pass` option: the Verlet pass and which of its extra terms it sums
@@ -687,7 +687,8 @@ class Simulation:
             self.v_n[i] = self.v[i] + dt * self.acc[i]
             self.drho[i] = 0.0
             self.grad_v_n[i] = ti.Matrix.zero(float, self.dim, self.dim)
-            self.xs[i] = ti.Vector.zero(float, self.dim)
+            if eps_xsph != 0.0:  # xs only where XSPH is on
+                self.xs[i] = ti.Vector.zero(float, self.dim)
         for colour in ti.static(range(4)):
             for t in range(ti.static(self._half_schedule(colour)[-1])):
                 eps, dc = eps_xsph, delta_coeff  # loop-local copies of the arguments (see _forces)
@@ -745,7 +746,10 @@ class Simulation:
                             G += terms.velocity_gradient(m_b * self.inv_rho[b], va1 - self.v_ghost[b], gW)
             rho1 = rho_a + dt_ * D
             self.drho[a] = D  # the density rate applied (overwrites _forces' kinematic one)
-            x1 = self.fgrid.wrap(xa + dt_ * (va1 + eps * self.xs[a]))
+            xs = ti.Vector.zero(float, self.dim)
+            if eps != 0.0:
+                xs = self.xs[a]
+            x1 = self.fgrid.wrap(xa + dt_ * (va1 + eps * xs))
             self.grad_v_n[a] = G
             self._write_next(a, x1, va1, rho1)
         self._pack_stats((RHO_ERR, CHECKSUM, N_OUT), stats)
