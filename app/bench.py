@@ -188,7 +188,8 @@ def _measure(sc, method, steps, warmup, developed, threads, profile=False, integ
             "particle_steps_per_s_min": sc.n_fluid * steps / max(walls),
             "particle_steps_per_s_max": sc.n_fluid * steps / min(walls),
             "probe_ms": 0.5 * (probe_before + probe_after), "probe_ms_before_after": [probe_before, probe_after],
-            "phase_ms": {k: 1e3 * v / (steps * repeats) for k, v in sim.phase_time.items()}}
+            "phase_ms": {k: 1e3 * v / (steps * repeats) for k, v in sim.phase_time.items()},
+            "pair_passes": sim.pair_passes}
 
 
 COMPILE_SNIPPET = """

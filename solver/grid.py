@@ -33,7 +33,7 @@ SCAN_BLOCK = 4096  # cells per block of the two-level prefix sum
 @ti.data_oriented
 class NeighbourGrid:
     def __init__(self, dim: int, lo, hi, periodic, h: float, capacity: int, offset: int = 0,
-                 serial_scatter: bool = True, reach: int = 1):
+                 serial_scatter: bool = True, reach: int = 1, lanes: int = 0):
         self.dim = dim
         self.lo = tuple(float(v) for v in lo)
         self.L = tuple(float(b - a) for a, b in zip(lo, hi))
@@ -75,6 +75,17 @@ class NeighbourGrid:
         self.last_range = ti.field(ti.i32, 3)  # first and last occupied cell and n at the last serial build
         self.last_range.fill(-1)
         self.perm = ti.field(ti.i32, self.capacity)
+        # lanes > 0 (serial scatter only): the build also lists the cells' particles in chunks of at most
+        # `lanes` (a cell's first `lanes`, its next ones, ...): [chunk_a0, chunk_a1) in cell chunk_cell; at most
+        # one chunk a particle, so `capacity` chunks always suffice (solver/lanes.py)
+        if lanes and not serial_scatter:
+            raise ValueError("chunks of lanes come from the serial scatter")
+        self.lanes = lanes
+        if lanes:
+            self.chunk_a0 = ti.field(ti.i32, self.capacity)
+            self.chunk_a1 = ti.field(ti.i32, self.capacity)
+            self.chunk_cell = ti.field(ti.i32, self.capacity)
+            self.n_chunks = ti.field(ti.i32, ())
 
     # ------------------------------------------------------------ functions
     @ti.func
@@ -181,11 +192,20 @@ class NeighbourGrid:
                 if n != self.last_range[2]:
                     s0, s1 = 0, self.n_cells - 1
                 self.last_range[0], self.last_range[1], self.last_range[2] = lo, hi, n
-                run = 0
+                run, n_ch = 0, 0
                 for c in range(s0, s1 + 1):
                     self.cell_start[c] = run
+                    if ti.static(self.lanes):
+                        n_c = self.cell_count[c]
+                        for k in range((n_c + self.lanes - 1) // self.lanes):
+                            self.chunk_a0[n_ch] = self.offset + run + k * self.lanes
+                            self.chunk_a1[n_ch] = self.offset + run + ti.min((k + 1) * self.lanes, n_c)
+                            self.chunk_cell[n_ch] = c
+                            n_ch += 1
                     run += self.cell_count[c]
                 self.cell_start[self.n_cells] = n
+                if ti.static(self.lanes):
+                    self.n_chunks[None] = n_ch
                 for k in range(n):  # backwards, counting each cell down to 0: a cell keeps index order (stable)
                     i = n - 1 - k
                     c = self.cell_of[i]

@@ -43,6 +43,17 @@ def grad_w(r_ab, r2, inv_h, c_over_h):
     return q, dw(q, c_over_h) * inv_r * r_ab
 
 
+@ti.func
+def grad_w_factor(r2, inv_h, c_over_h, eta2):
+    """For 0 < r2 = |r_ab|^2, elementwise (scalars or lane vectors): q = |r_ab| / h, F = (dW/dr) / |r_ab|,
+    so that grad_a W_ab = F r_ab, and 1 / (r2 + eta2) for the Morris-type terms (physics.md 3.1, 3.4),
+    with one division: 1 / (r (r2 + eta2)) gives both 1 / r and 1 / (r2 + eta2)."""
+    r = ti.sqrt(r2)
+    q = r * inv_h
+    inv = 1.0 / (r * (r2 + eta2))
+    return q, dw(q, c_over_h) * (r2 + eta2) * inv, r * inv
+
+
 def w_np(r, h, dim):
     """numpy reference of W(r, h) (eq. 19)."""
     q = np.asarray(r, float) / h

@@ -4,16 +4,15 @@ Knows nothing of windows or files. Fluid particles occupy indices [0, n_fluid)
 and are re-sorted by cell every step; the fixed wall particles follow, sorted once
 into a grid of their own, so a tall tank costs nothing where no water is. Each
 neighbour loop scans the fluid grid, then the wall grid (ti.static: the kind of
-neighbour is known at compile time). One step is six kernel launches (the sort is two), nine (Verlet) or ten parallel
-loops in 2D on the CPU (starting one costs about 0.08 ms here: docs/benchmarks.md, session 7):
+neighbour is known at compile time). One step is six kernel launches (the sort is two) and, in 2D on
+the CPU, five (Verlet) or six parallel loops (starting one costs about 0.08 ms here: docs/benchmarks.md,
+session 7):
 
     _prepass  walls: Adami pressure, density, ghost velocity (3.6); fluid: nu_t and T (3.5)
-    _forces   fluid: a(r^n, rho^n, v^n) = g + pressure + laminar + SPS - v div v (3.4); in 2D without
-              periodic axes on the CPU the step uses _forces_half, which evaluates each fluid pair once
+    _forces   fluid: a(r^n, rho^n, v^n) = g + pressure + laminar + SPS - v div v (3.4)
     (host)    dt from the reductions of _forces, which it writes into the numpy array `stats` (3.7)
     _update   fluid: v^{n+1}, rho^{n+1} = rho^n + dt D(r^n, v^{n+1}), grad v for the next
-              step, XSPH, r^{n+1}  -> written to the *_n buffers (3.3, 3.5, 3.7); _update_half where
-              _forces_half is used
+              step, XSPH, r^{n+1}  -> written to the *_n buffers (3.3, 3.5, 3.7)
     (host)    divergence check; on failure the state of step n is still in place
     _sort     counting sort of the *_n buffers by cell into the state fields (grid.py), p = EOS(rho)
 
@@ -21,6 +20,11 @@ With integrator = 'verlet' (physics.md 3.7) _forces also sums D^n, grad v^n, XSP
 _advance_verlet, a per-particle kernel, replaces _update. Which of those extra terms the pass sums is a
 compile-time option, so a live change that switches one on or off (C_S to 0, a method change) compiles
 that variant once.
+
+In 2D on the CPU the two pair passes are _forces_lanes and _update_lanes (solver/lanes.py): the same terms,
+evaluated for chunks of 8 particles of one cell at once, which the compiler turns into SIMD code (40k
+fluid particles, 1 thread: force kernel 10.1 ms over particles, 5.4 ms over lanes). _forces and _update
+serve 3D and the GPU; tests/test_lanes.py checks that both forms agree.
 
 The velocity gradient used by the SPS stress of step n+1 is the one _update
 computed from v^{n+1} at r^n (DualSPHysics reuses the previous step's gradient
@@ -41,19 +45,17 @@ from . import kernel as K
 from .errors import ConfigError, DivergenceError
 from .grid import NeighbourGrid
 from .integrator import DT_COLLAPSE, RHO_ERROR_LIMIT, VERLET_EULER_EVERY, adaptive_dt
+from .lanes import LANES, LanePasses
 from .params import Params
+from .passes import (A_MAX, CHECKSUM, N_OUT, N_STATS, NU_MAX, ONE_PASS, RHO_ERR, V_MAX, WITH_DELTA, WITH_GRAD,
+                     WITH_XSPH)
 from .scene import FLUID, WALL, WALL_SLIP, Scene
+from .terms import ETA2
 
-ETA2 = 0.01  # Morris et al. (1997) regulariser eta^2 = 0.01 h^2 (physics.md 3.4)
-# fluid particles from which the step evaluates each pair once: A/B on 2 threads, sph, the pair-once passes
-# against both sides: 3.2k 23 - 32 % slower, 10k level, 40k 5 - 8 % faster (1 thread: level to 10k; docs/benchmarks.md)
-HALF_MIN_FLUID = 20_000
-HALF_CHUNK = 8  # cells of a row per task of _forces_half (8: fastest of 4, 8, 16 at 40k, 2 threads; docs/benchmarks.md)
-# bits of _forces' compile-time `one_pass` option: the Verlet pass and which of its extra terms it sums
-ONE_PASS, WITH_GRAD, WITH_XSPH, WITH_DELTA = 1, 2, 4, 8
-CLEAR_SUMS = 16  # _prepass's zero_sums: clear the sums of _forces_half (with its one_pass bits)
-# slots of the reduction vector `stats`
-A_MAX, V_MAX, NU_MAX, RHO_ERR, CHECKSUM, N_OUT, N_STATS = 0, 1, 2, 3, 4, 5, 8
+# fluid particles from which the step runs the lane passes: A/B against the passes over particles, 2 threads,
+# whole steps: 3.2k level within the noise (-12 to +18 %), 10k +16 to +29 %, 40k +6 to +42 % (docs/benchmarks.md,
+# session 8). Below it the passes over particles also compile in about half the time (1.3 s less a scene).
+LANES_MIN_FLUID = 5_000
 
 
 @dataclass
@@ -79,7 +81,7 @@ class Snapshot:
 
 
 @ti.data_oriented
-class Simulation:
+class Simulation(LanePasses):
     """WCSPH with the sph / xsph / present methods on one scene.
 
     params may be changed between steps (sim.params.cs = 0.2, sim.set_method('xsph')).
@@ -114,15 +116,15 @@ class Simulation:
         # instead of 216 h^3 wins (measured at 50k fluid: 0.42 vs 0.33 M particle-steps/s)
         grid_reach = (2 if d == 3 else 1) if grid_reach is None else grid_reach
         grid_args = (d, self.box_lo, self.box_hi, self.periodic, self.h)
+        # 2D on the CPU the pair passes can run over lanes of particles (solver/lanes.py); the grid lists the chunks
+        self.lanes_capable = d == 2 and self.arch == "cpu" and grid_reach == 1
         self.fgrid = NeighbourGrid(*grid_args, self.nf, offset=0, serial_scatter=(self.arch == "cpu"),
-                                   reach=grid_reach)
+                                   reach=grid_reach, lanes=LANES if self.lanes_capable else 0)
         self.wgrid = NeighbourGrid(*grid_args, self.nw, offset=self.nf, serial_scatter=True, reach=grid_reach)
         self.grids = ((0, self.fgrid), (1, self.wgrid))  # iterated with ti.static in the pair loops
-        # the force pass evaluates each fluid pair once where rows of cells of 2h can be tasks (_forces_half)
-        self.half_capable = d == 2 and not any(self.periodic) and self.fgrid.reach == 1 and self.arch == "cpu"
-        # ... and worth it from HALF_MIN_FLUID on: its colours start 8 more parallel tasks a step
-        self.half_pairs = self.half_capable and self.nf >= HALF_MIN_FLUID
-        self.half_chunk = HALF_CHUNK
+        # ... and do from LANES_MIN_FLUID fluid particles on
+        self.lanes = self.lanes_capable and self.nf >= LANES_MIN_FLUID
+        self.choose_passes()
         self.n_workers = backend.threads() or (os.cpu_count() or 1) if self.arch == "cpu" else 1
 
         vec, mat = ti.types.vector(d, real), ti.types.matrix(d, d, real)
@@ -176,6 +178,15 @@ class Simulation:
         self.grad_valid = True  # False after a Verlet step that skipped grad v (sph, xsph): recomputed when needed
         self._load(scene.x, scene.v, scene.rho, np.full(N, scene.mass), scene.kind,
                    np.arange(N, dtype=np.int32), None)
+
+    def choose_passes(self) -> None:
+        """The step's pair passes: over lanes of particles where self.lanes (2D, CPU, from LANES_MIN_FLUID
+        fluid particles), over particles elsewhere. Tests set self.lanes by hand and call this again."""
+        if self.lanes and not self.lanes_capable:
+            raise ValueError("the lane passes need 2D, the CPU and cells of 2h")
+        self._forces_pass = self._forces_lanes if self.lanes else self._forces
+        self._update_pass = self._update_lanes if self.lanes else self._update
+        self.pair_passes = "lanes" if self.lanes else "particles"  # which, for a reader (bench, tests)
 
     # ------------------------------------------------------------ parameters
     def set_method(self, method: str) -> None:
@@ -231,7 +242,7 @@ class Simulation:
         if grad_v is None:
             # grad v of the initial state: one _update with dt = 0 (computes it, moves nothing)
             c = self._coefficients()
-            self._prepass(c["cs_delta2"], c["use_sps"], 0)
+            self._prepass(c["cs_delta2"], c["use_sps"])
             self._update(0.0, 0.0, 0.0, self.stats)
             self._copy_prev()
             self._sort()
@@ -282,12 +293,12 @@ class Simulation:
 
     # ------------------------------------------------------------ kernels
     @ti.kernel
-    def _prepass(self, cs_delta2: float, use_sps: ti.i32, zero_sums: ti.template()):
-        """Fluid: nu_t and T = 2 rho nu_t S (3.5). Walls: Adami state (physics.md 3.6). zero_sums (CLEAR_SUMS
-        with _forces_half's one_pass bits, 0 for none): also clear the sums that _forces_half adds to.
+    def _prepass(self, cs_delta2: float, use_sps: ti.i32):
+        """Fluid: nu_t and T = 2 rho nu_t S (3.5). Walls: Adami state (physics.md 3.6).
         One parallel loop over the fluid particles and the wall cells (starting a parallel task costs about
-        0.08 ms on this VM). Taichi gives each thread one contiguous part of it (see _half_schedule): part p
-        holds the p-th slice of the fluid, then every T-th wall cell from p (the wet ones sit low in the tank)."""
+        0.08 ms on this VM). Taichi's CPU backend gives each of the T threads one contiguous part of a
+        range-for: part p holds the p-th slice of the fluid, then every T-th wall cell from p (the wet ones
+        sit low in the tank)."""
         n_w = ti.static(self.n_workers)
         per_f = ti.static((self.nf + self.n_workers - 1) // self.n_workers)
         per_w = ti.static((self.n_wall_cells + self.n_workers - 1) // self.n_workers)
@@ -302,15 +313,6 @@ class Simulation:
                 self.nu_t[a] = nu_t
                 self.tau_r2[a] = T * inv_rho * inv_rho
                 self._pair_factors(a, inv_rho)
-                if ti.static(zero_sums & CLEAR_SUMS):
-                    self.acc[a] = ti.Vector.zero(float, self.dim)
-                    self.drho[a] = 0.0
-                    if ti.static(zero_sums & WITH_DELTA):
-                        self.drho_diff[a] = 0.0
-                    if ti.static(zero_sums & WITH_GRAD):
-                        self.grad_v_n[a] = ti.Matrix.zero(float, self.dim, self.dim)
-                    if ti.static(zero_sums & WITH_XSPH):
-                        self.xs[a] = ti.Vector.zero(float, self.dim)
             elif r >= per_f and k < self.n_wall_cells:
                 self._wall_cell_state(k)
 
@@ -461,162 +463,6 @@ class Simulation:
             ti.atomic_max(self.red[NU_MAX][None], self.nu_t[a])
         self._pack_stats((A_MAX, V_MAX, NU_MAX), stats)
 
-    def _half_schedule(self, colour: int):
-        """Colour `colour` of the pair-once passes (compile time): (pk, pj, n_k, n_tasks, per, iterations).
-        Tasks are chunks of HALF_CHUNK cells of one row, every second chunk (from pk) of every second row
-        (from pj). A chunk writes its own cells, the first cell of the next chunk and the row above from one
-        cell left of it to that cell, so two chunks of one colour never write the same particle, nor (W cells
-        apart) the same cache line. Taichi's CPU backend splits a range-for into one contiguous part per
-        thread, and the water fills only the lowest rows: iteration t takes chunk u = (t % per) T + t // per,
-        so that each part holds every T-th chunk of the whole grid (T threads, per = ceil(n_tasks / T))."""
-        nx, ny = self.fgrid.n_axis[0], self.fgrid.n_axis[1]
-        n_chunks = (nx + self.half_chunk - 1) // self.half_chunk
-        pk, pj = colour % 2, colour // 2
-        n_k, n_j = (n_chunks - pk + 1) // 2, (ny - pj + 1) // 2
-        per = (n_k * n_j + self.n_workers - 1) // self.n_workers
-        return pk, pj, n_k, n_k * n_j, per, per * self.n_workers
-
-    @ti.func
-    def _half_chunk(self, t, colour: ti.template()):
-        """Row j and cells [cx0, cx1) of iteration t of a colour (_half_schedule); an empty range past the end."""
-        pk, pj, n_k, n_tasks, per, _ = ti.static(self._half_schedule(colour))
-        W, nx = ti.static(self.half_chunk, self.fgrid.n_axis[0])
-        u = (t % per) * self.n_workers + t // per
-        k, j = pk + 2 * (u % n_k), pj + 2 * (u // n_k)
-        cx0 = k * W
-        cx1 = ti.min(cx0 + W, nx)
-        if u >= n_tasks:
-            j, cx1 = 0, cx0
-        return j, cx0, cx1
-
-    @ti.func
-    def _half_segment(self, a, cx, j, seg):
-        """Partners b of particle a (cell cx of row j) in a pair-once pass: seg 0, the later particles of a's own
-        cell and the cell to its right; seg 1, the three cells above. Returns the index range [b0, b1)."""
-        nx, ny = ti.static(self.fgrid.n_axis[0], self.fgrid.n_axis[1])
-        x_lo, x_hi = ti.max(cx - 1, 0), ti.min(cx + 1, nx - 1)
-        b0, b1 = a + 1, self.fgrid.cell_start[j * nx + x_hi + 1]
-        if seg == 1:
-            b0, b1 = 0, 0
-            if j + 1 < ny:
-                b0 = self.fgrid.cell_start[(j + 1) * nx + x_lo]
-                b1 = self.fgrid.cell_start[(j + 1) * nx + x_hi + 1]
-        return b0, b1
-
-    @ti.kernel
-    def _forces_half(self, nu_m: float, use_sps: ti.i32, div_v: ti.i32, eps_xsph: float, delta_coeff: float,
-                     one_pass: ti.template(), stats: ti.types.ndarray()):
-        """_forces (either integrator; one_pass as there) in 2D without periodic axes on the CPU, each fluid pair evaluated
-        once: every pair term of physics.md 3.3 - 3.5 is odd or even under a <-> b (gW_ba = -gW_ab, r_ba = -r_ab),
-        so b receives -m_a F or +m_a C where a receives m_b F or m_b C. A particle pairs with the later particles
-        of its own cell and the cell to its right, and with the three cells above. A task is a chunk of
-        HALF_CHUNK cells of one row; four colours of chunks (every second chunk of every second row) run one
-        after the other, the chunks of a colour in parallel, as no two of them write the same particle. Each
-        particle's sums come in a fixed order, whatever the thread count. Wall neighbours (one-sided) and the
-        per-particle terms follow in a loop over particles. The sums start from zero: the step's _prepass(zero_sums)
-        clears them. tests/test_simulation.py checks it against _forces."""
-        eta2 = ti.static(ETA2 * self.h * self.h)
-        support2 = ti.static((K.SUPPORT * self.h) ** 2)  # compile-time constants (see _forces)
-        tiny2 = ti.static(1e-12 * self.h * self.h)
-        inv_h = ti.static(1.0 / self.h)
-        c_over_h = ti.static(self.w_norm / self.h)
-        nx = ti.static(self.fgrid.n_axis[0])
-        for k in ti.static((A_MAX, V_MAX, NU_MAX)):
-            self.red[k][None] = 0.0
-        for colour in ti.static(range(4)):
-            for t in range(ti.static(self._half_schedule(colour)[-1])):
-                nu, sps, eps, dc = nu_m, use_sps, eps_xsph, delta_coeff  # loop-local copies (see _forces)
-                j, cx0, cx1 = self._half_chunk(t, colour)
-                for cx in range(cx0, cx1):
-                    for a in range(self.fgrid.cell_start[j * nx + cx], self.fgrid.cell_start[j * nx + cx + 1]):
-                        xa, va, rho_a, m_a = self.x[a], self.v[a], self.rho[a], self.m[a]
-                        pa_r2, inv_rho_a, Ta_r2 = self.p_r2[a], self.inv_rho[a], self.tau_r2[a]
-                        V_a = m_a * inv_rho_a
-                        acc = ti.Vector.zero(float, self.dim)
-                        D, D_diff = 0.0, 0.0
-                        G = ti.Matrix.zero(float, self.dim, self.dim)
-                        xs = ti.Vector.zero(float, self.dim)
-                        for seg in range(2):
-                            b0, b1 = self._half_segment(a, cx, j, seg)
-                            for b in range(b0, b1):
-                                r_ab = xa - self.x[b]
-                                r2 = r_ab.norm_sqr()
-                                if tiny2 < r2 < support2:
-                                    q, gW = K.grad_w(r_ab, r2, inv_h, c_over_h)
-                                    m_b, vb, inv_rho_b = self.m[b], self.v[b], self.inv_rho[b]
-                                    v_ab = va - vb
-                                    # per unit mass of the partner: F odd (b gets -F), C even (b gets +C)
-                                    F = terms.pressure(1.0, pa_r2, self.p_r2[b], gW)
-                                    F += terms.laminar(1.0, nu, inv_rho_a + inv_rho_b, r_ab, r2, eta2, gW, v_ab)
-                                    if sps != 0:
-                                        F += terms.sps_stress(1.0, Ta_r2, self.tau_r2[b], gW)
-                                    C = terms.continuity(1.0, v_ab, gW)
-                                    acc += m_b * F
-                                    D += m_b * C
-                                    # b's sums: plain read-modify-write (no other task writes this row; `field[b] -= x`
-                                    # would compile to an atomic, a compare-and-swap loop for floats on the CPU)
-                                    self.acc[b] = self.acc[b] - m_a * F
-                                    self.drho[b] = self.drho[b] + m_a * C
-                                    if ti.static(one_pass & WITH_GRAD):  # even: -v_ab (x) gW
-                                        O = terms.velocity_gradient(1.0, v_ab, gW)
-                                        G += m_b * inv_rho_b * O
-                                        self.grad_v_n[b] = self.grad_v_n[b] + V_a * O
-                                    if ti.static(one_pass & WITH_XSPH):  # odd
-                                        X = terms.xsph(1.0, rho_a, self.rho[b], -v_ab, K.w(q, self.w_norm))
-                                        xs += m_b * X
-                                        self.xs[b] = self.xs[b] - m_a * X
-                                    if ti.static(one_pass & WITH_DELTA):  # odd
-                                        Dd = terms.density_diffusion(1.0, rho_a - self.rho[b],
-                                                                     ti.Vector(self.rho_h_grad).dot(r_ab), r_ab, r2,
-                                                                     eta2, gW, dc)
-                                        D_diff += m_b * inv_rho_b * Dd
-                                        self.drho_diff[b] = self.drho_diff[b] - V_a * Dd
-                        self.acc[a] = self.acc[a] + acc
-                        self.drho[a] = self.drho[a] + D
-                        if ti.static(one_pass & WITH_DELTA):
-                            self.drho_diff[a] = self.drho_diff[a] + D_diff
-                        if ti.static(one_pass & WITH_GRAD):
-                            self.grad_v_n[a] = self.grad_v_n[a] + G
-                        if ti.static(one_pass & WITH_XSPH):
-                            self.xs[a] = self.xs[a] + xs
-        for a in range(self.nf):  # wall neighbours (one-sided: walls are fixed), then the per-particle terms
-            nu, sps, dv = nu_m, use_sps, div_v
-            xa, va = self.x[a], self.v[a]
-            pa_r2, inv_rho_a, Ta_r2 = self.p_r2[a], self.inv_rho[a], self.tau_r2[a]
-            acc, D = self.acc[a], self.drho[a]
-            G = ti.Matrix.zero(float, self.dim, self.dim)
-            ca = self.fgrid.cell_coord(xa)
-            for s in range(self.wgrid.n_segments):
-                b0, b1 = self.wgrid.segment(ca, s)
-                for b in range(b0, b1):
-                    r_ab = xa - self.x[b]
-                    r2 = r_ab.norm_sqr()
-                    if tiny2 < r2 < support2:
-                        q, gW = K.grad_w(r_ab, r2, inv_h, c_over_h)
-                        m_b = self.m[b]
-                        acc += terms.pressure(m_b, pa_r2, self.p_r2[b], gW)
-                        D += terms.continuity(m_b, va - self.v[b], gW)  # the wall's own velocity (3.6)
-                        if self.kind[b] == WALL:  # no-slip: the ghost velocity; free-slip: left out (3.6)
-                            acc += terms.laminar(m_b, nu, inv_rho_a + self.inv_rho[b], r_ab, r2, eta2, gW,
-                                                 va - self.v_ghost[b])
-                            if ti.static(one_pass & WITH_GRAD):
-                                G += terms.velocity_gradient(m_b * self.inv_rho[b], va - self.v_ghost[b], gW)
-                        if sps != 0:
-                            acc += terms.sps_stress(m_b, Ta_r2, self.tau_r2[b], gW)
-            if dv != 0:
-                acc += va * D * inv_rho_a  # -v (div v), paper eq. 13 (physics.md 3.4)
-            D_diff = 0.0
-            if ti.static(one_pass & WITH_DELTA):
-                D_diff = self.drho_diff[a]
-            self.drho[a] = D + D_diff
-            if ti.static(one_pass & WITH_GRAD):
-                self.grad_v_n[a] = self.grad_v_n[a] + G
-            self.acc[a] = acc + ti.Vector(self.body)
-            ti.atomic_max(self.red[A_MAX][None], acc.norm())
-            ti.atomic_max(self.red[V_MAX][None], va.norm())
-            ti.atomic_max(self.red[NU_MAX][None], self.nu_t[a])
-        self._pack_stats((A_MAX, V_MAX, NU_MAX), stats)
-
     @ti.kernel
     def _update(self, dt: float, eps_xsph: float, delta_coeff: float, stats: ti.types.ndarray()):
         """v^{n+1}, rho^{n+1} with the new velocity (+ delta-SPH diffusion), grad v, XSPH and r^{n+1}
@@ -670,91 +516,6 @@ class Simulation:
         self._pack_stats((RHO_ERR, CHECKSUM, N_OUT), stats)
 
     @ti.kernel
-    def _update_half(self, dt: float, eps_xsph: float, delta_coeff: float, stats: ti.types.ndarray()):
-        """_update in 2D without periodic axes on the CPU, each fluid pair evaluated once (as _forces_half):
-        continuity and grad v are even under a <-> b (b gets +m_a C, +V_a O), XSPH and delta-SPH odd.
-        tests/test_simulation.py checks it against _update."""
-        eta2 = ti.static(ETA2 * self.h * self.h)
-        support2 = ti.static((K.SUPPORT * self.h) ** 2)  # compile-time constants (see _forces)
-        tiny2 = ti.static(1e-12 * self.h * self.h)
-        inv_h = ti.static(1.0 / self.h)
-        c_over_h = ti.static(self.w_norm / self.h)
-        nx = ti.static(self.fgrid.n_axis[0])
-        self.first_out[None] = self.n
-        self._reset_stats((RHO_ERR, CHECKSUM, N_OUT))
-        self._reset_box()
-        for i in range(self.nf):  # the kick v^{n+1} = v^n + dt a^n, once per particle; the sums from zero
-            self.v_n[i] = self.v[i] + dt * self.acc[i]
-            self.drho[i] = 0.0
-            self.grad_v_n[i] = ti.Matrix.zero(float, self.dim, self.dim)
-            if eps_xsph != 0.0:  # xs only where XSPH is on
-                self.xs[i] = ti.Vector.zero(float, self.dim)
-        for colour in ti.static(range(4)):
-            for t in range(ti.static(self._half_schedule(colour)[-1])):
-                eps, dc = eps_xsph, delta_coeff  # loop-local copies of the arguments (see _forces)
-                j, cx0, cx1 = self._half_chunk(t, colour)
-                for cx in range(cx0, cx1):
-                    for a in range(self.fgrid.cell_start[j * nx + cx], self.fgrid.cell_start[j * nx + cx + 1]):
-                        xa, rho_a, m_a, va1 = self.x[a], self.rho[a], self.m[a], self.v_n[a]
-                        V_a = m_a * self.inv_rho[a]
-                        D = 0.0
-                        G = ti.Matrix.zero(float, self.dim, self.dim)
-                        xs = ti.Vector.zero(float, self.dim)
-                        for seg in range(2):
-                            b0, b1 = self._half_segment(a, cx, j, seg)
-                            for b in range(b0, b1):
-                                r_ab = xa - self.x[b]
-                                r2 = r_ab.norm_sqr()
-                                if tiny2 < r2 < support2:
-                                    q, gW = K.grad_w(r_ab, r2, inv_h, c_over_h)
-                                    m_b, V_b, v_ab = self.m[b], self.m[b] * self.inv_rho[b], va1 - self.v_n[b]
-                                    C = terms.continuity(1.0, v_ab, gW)  # even
-                                    O = terms.velocity_gradient(1.0, v_ab, gW)  # even
-                                    if dc != 0.0:  # odd, with V of the partner
-                                        Dd = terms.density_diffusion(1.0, rho_a - self.rho[b],
-                                                                     ti.Vector(self.rho_h_grad).dot(r_ab), r_ab, r2,
-                                                                     eta2, gW, dc)
-                                        D += V_b * Dd
-                                        self.drho[b] = self.drho[b] - V_a * Dd
-                                    D += m_b * C
-                                    G += V_b * O
-                                    self.drho[b] = self.drho[b] + m_a * C  # plain read-modify-write (see _forces_half)
-                                    self.grad_v_n[b] = self.grad_v_n[b] + V_a * O
-                                    if eps != 0.0:  # odd
-                                        X = terms.xsph(1.0, rho_a, self.rho[b], -v_ab, K.w(q, self.w_norm))
-                                        xs += m_b * X
-                                        self.xs[b] = self.xs[b] - m_a * X
-                        self.drho[a] = self.drho[a] + D
-                        self.grad_v_n[a] = self.grad_v_n[a] + G
-                        self.xs[a] = self.xs[a] + xs
-        for a in range(self.nf):  # wall neighbours (one-sided), then rho^{n+1} and r^{n+1} (physics.md 3.7)
-            dt_, eps = dt, eps_xsph
-            xa, rho_a, va1 = self.x[a], self.rho[a], self.v_n[a]
-            D = self.drho[a]
-            G = self.grad_v_n[a]
-            ca = self.fgrid.cell_coord(xa)
-            for s in range(self.wgrid.n_segments):
-                b0, b1 = self.wgrid.segment(ca, s)
-                for b in range(b0, b1):
-                    r_ab = xa - self.x[b]
-                    r2 = r_ab.norm_sqr()
-                    if tiny2 < r2 < support2:
-                        q, gW = K.grad_w(r_ab, r2, inv_h, c_over_h)
-                        m_b = self.m[b]
-                        D += terms.continuity(m_b, va1 - self.v[b], gW)  # the wall's own velocity
-                        if self.kind[b] == WALL:  # no-slip: ghost velocity; slip: zero gradient
-                            G += terms.velocity_gradient(m_b * self.inv_rho[b], va1 - self.v_ghost[b], gW)
-            rho1 = rho_a + dt_ * D
-            self.drho[a] = D  # the density rate applied (overwrites _forces' kinematic one)
-            xs = ti.Vector.zero(float, self.dim)
-            if eps != 0.0:
-                xs = self.xs[a]
-            x1 = self.fgrid.wrap(xa + dt_ * (va1 + eps * xs))
-            self.grad_v_n[a] = G
-            self._write_next(a, x1, va1, rho1)
-        self._pack_stats((RHO_ERR, CHECKSUM, N_OUT), stats)
-
-    @ti.kernel
     def _advance_verlet(self, dt: float, eps_xsph: float, euler: ti.i32, with_delta: ti.i32,
                         stats: ti.types.ndarray()):
         """The one-pass Verlet scheme (physics.md 3.7; integrator.py): per particle, no neighbour loop.
@@ -784,7 +545,13 @@ class Simulation:
     @ti.func
     def _write_next(self, a, x1, va1, rho1):
         """Step n+1 of particle a into the *_n buffers, with the reductions of the divergence check."""
-        self.x_n[a], self.rho_n[a] = x1, rho1
+        self.x_n[a] = x1
+        self._next_state(a, x1, va1, rho1)
+
+    @ti.func
+    def _next_state(self, a, x1, va1, rho1):
+        """_write_next but for x_n (the lane passes store it component by component, lanes.py)."""
+        self.rho_n[a] = rho1
         self.m_n[a], self.kind_n[a], self.pid_n[a] = self.m[a], self.kind[a], self.pid[a]
         ti.atomic_max(self.red[RHO_ERR][None], ti.abs(rho1 / self.rho0 - 1.0))
         self.red[CHECKSUM][None] += x1.sum() + va1.sum() + rho1 / self.rho0
@@ -816,10 +583,8 @@ class Simulation:
         c = self._coefficients()
         if c["use_sps"] and not self.grad_valid:
             self._refresh_grad()
-        half = self.half_pairs
-        self._timed("prepass", self._prepass, c["cs_delta2"], c["use_sps"], (c["one_pass"] | CLEAR_SUMS) if half else 0)
-        forces = self._forces_half if half else self._forces
-        self._timed("forces", forces, c["nu_m"], c["use_sps"], c["div_v"], c["eps_xsph"], c["delta_coeff"],
+        self._timed("prepass", self._prepass, c["cs_delta2"], c["use_sps"])
+        self._timed("forces", self._forces_pass, c["nu_m"], c["use_sps"], c["div_v"], c["eps_xsph"], c["delta_coeff"],
                     c["one_pass"], self.stats)
         st = self.stats
         a_max, v_max = float(st[A_MAX]), float(st[V_MAX])
@@ -843,8 +608,7 @@ class Simulation:
             self.verlet_steps = 1 if euler else self.verlet_steps + 1
             self.grad_valid = bool(c["one_pass"] & WITH_GRAD)
         else:
-            update = self._update_half if half else self._update
-            self._timed("update", update, dt, c["eps_xsph"], c["delta_coeff"], self.stats)
+            self._timed("update", self._update_pass, dt, c["eps_xsph"], c["delta_coeff"], self.stats)
             self.verlet_steps = 0  # a later switch to Verlet starts with an Euler step
             self.grad_valid = True
         self._check(dt)
@@ -917,7 +681,7 @@ class Simulation:
         if not self.grad_valid:
             self._refresh_grad()
         c = self._coefficients()
-        self._prepass(c["cs_delta2"], c["use_sps"], 0)  # p of walls and nu_t for the current parameters
+        self._prepass(c["cs_delta2"], c["use_sps"])  # p of walls and nu_t for the current parameters
         return Snapshot(t=self.t, step=self.step_count, dt=self.dt_cfl or self.dt, x=by_id(self.x), v=by_id(self.v),
                         rho=by_id(self.rho), p=by_id(self.p), nu_t=by_id(self.nu_t),
                         kind=by_id(self.kind).astype(np.int8), acc=by_id(self.acc_last), grad_v=by_id(self.grad_v),
@@ -928,14 +692,14 @@ class Simulation:
         if not self.grad_valid:
             self._refresh_grad()
         c = self._coefficients()
-        self._prepass(c["cs_delta2"], c["use_sps"], 0)
-        self._forces(c["nu_m"], c["use_sps"], c["div_v"], 0.0, 0.0, 0, self.stats)
+        self._prepass(c["cs_delta2"], c["use_sps"])
+        self._forces_pass(c["nu_m"], c["use_sps"], c["div_v"], 0.0, 0.0, 0, self.stats)
         return self._by_id(self.acc)
 
     def _refresh_grad(self):
         """grad v of the current state into grad_v (after Verlet steps of a method that needed none)."""
-        self._prepass(0.0, 0, 0)
-        self._update(0.0, 0.0, 0.0, self.stats)  # dt = 0: grad v into grad_v_n, in the current (sorted) order
+        self._prepass(0.0, 0)
+        self._update_pass(0.0, 0.0, 0.0, self.stats)  # dt = 0: grad v into grad_v_n, in the current (sorted) order
         self._copy_grad()
         self.grad_valid = True
 
@@ -947,9 +711,9 @@ class Simulation:
     def density_rate(self) -> np.ndarray:
         """drho/dt of the density update (continuity with the current v, plus delta-SPH), by id, fluid only."""
         c = self._coefficients()
-        self._prepass(c["cs_delta2"], c["use_sps"], 0)
+        self._prepass(c["cs_delta2"], c["use_sps"])
         self.acc.fill(0.0)
-        self._update(0.0, 0.0, c["delta_coeff"], self.stats)  # dt = 0: v^{n+1} = v^n, nothing moves
+        self._update_pass(0.0, 0.0, c["delta_coeff"], self.stats)  # dt = 0: v^{n+1} = v^n, nothing moves
         d, pid = self.drho.to_numpy()[: self.nf], self.pid.to_numpy()[: self.nf]
         out = np.zeros(self.n, d.dtype)
         out[pid] = d
@@ -958,9 +722,9 @@ class Simulation:
     def fresh_velocity_gradient(self) -> np.ndarray:
         """grad v computed now from the current state (by id), for comparison with the stored, reused one."""
         c = self._coefficients()
-        self._prepass(c["cs_delta2"], c["use_sps"], 0)
+        self._prepass(c["cs_delta2"], c["use_sps"])
         self.acc.fill(0.0)
-        self._update(0.0, 0.0, 0.0, self.stats)  # dt = 0: writes grad v of the current state into grad_v_n, moves nothing
+        self._update_pass(0.0, 0.0, 0.0, self.stats)  # dt = 0: writes grad v of the current state into grad_v_n, moves nothing
         g, pid = self.grad_v_n.to_numpy()[: self.nf], self.pid_n.to_numpy()[: self.nf]
         out = np.zeros((self.n, self.dim, self.dim), g.dtype)
         out[pid] = g

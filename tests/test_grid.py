@@ -106,3 +106,31 @@ def test_rebuilds_equal_a_counting_sort_as_the_particles_move(serial):
             assert np.array_equal(perm, np.argsort(lin, kind="stable"))
         else:
             assert np.array_equal(np.sort(lin[perm]), lin[perm]) and np.array_equal(np.sort(perm), np.arange(n))
+
+
+def test_the_build_lists_each_cells_particles_in_chunks_of_lanes():
+    """With lanes = 8 the serial build also lists chunks (solver/lanes.py): each chunk lies in one cell, holds
+    at most 8 particles, a cell's chunks are full but its last, and the chunks cover every particle once,
+    build after build (a cell's count changes between builds)."""
+    import taichi as ti
+    from solver.grid import NeighbourGrid
+    n, L = 400, 8
+    g = NeighbourGrid(2, (0.0, 0.0), (0.2, 0.6), (False, False), 0.01, n, offset=5, serial_scatter=True, lanes=L)
+    x = ti.Vector.field(2, ti.f32, n + 5)
+    rng = np.random.default_rng(7)
+    for y1 in (0.04, 0.6, 0.1):  # dense (up to about 20 a cell), sparse, dense again
+        pts = np.zeros((n + 5, 2), np.float32)
+        pts[5:] = np.stack([rng.uniform(0, 0.2, n), rng.uniform(0, y1, n)], -1)
+        x.from_numpy(pts)
+        g.build(x, n)
+        start = g.cell_start.to_numpy()
+        k = int(g.n_chunks[None])
+        a0, a1, cell = (f.to_numpy()[:k] - off for f, off in ((g.chunk_a0, 5), (g.chunk_a1, 5), (g.chunk_cell, 0)))
+        assert np.array_equal(np.sort(np.concatenate([np.arange(p, q) for p, q in zip(a0, a1)])), np.arange(n))
+        assert np.all((a1 > a0) & (a1 - a0 <= L))
+        assert np.all((start[cell] <= a0) & (a1 <= start[cell + 1]))  # inside its cell
+        full = a1 < start[cell + 1]  # not the cell's last chunk
+        assert np.all(a1[full] - a0[full] == L)
+        assert k == sum(-(-c // L) for c in np.diff(start) if c)
+        if y1 < 0.1:
+            assert (a1 - a0).max() == L and np.diff(start).max() > L  # cells with more than one chunk

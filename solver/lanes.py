@@ -1,0 +1,292 @@
+"""The 2D pair passes on the CPU over lanes of particles: the force pass and the symplectic update pass.
+
+A task takes a chunk of at most LANES fluid particles of one cell (the grid lists them at each build) and
+holds each per-particle quantity of its particles a as a lane vector, one element a particle. For every
+neighbour b of the cell's stencil it evaluates the pair terms of all its lanes at once, with b's values
+broadcast: every operation is elementwise over the lanes, and LLVM packs them into SIMD instructions
+(AVX2: 8 floats). The sums of a stay in registers; nothing is written inside the neighbour loop, which is
+what lets the compiler vectorise it (a store to a field there makes it reload every field's address each
+pair). There is no support test: W and grad W vanish beyond 2h (kernel.py: max(2 - q, 0)), and r^2 is
+kept away from 0 so that the pair of a particle with itself gives 0 (r_ab = 0 in every term). Lanes past
+the end of a chunk repeat its last particle and are not written back.
+
+The terms and their order follow Simulation._forces and Simulation._update (the passes over particles
+that serve 3D and the GPU); tests/test_lanes.py checks both passes against them. Each particle's sums
+come in a fixed order, so runs are bit-identical on any number of threads.
+Measured at 40k fluid particles, sph, 1 thread (force kernel only, docs/benchmarks.md, session 8):
+pass over particles 10.1 ms, pair-once pass of session 7 7.8 ms, lanes 5.4 ms.
+"""
+import taichi as ti
+
+from . import kernel as K
+from . import terms
+from .passes import A_MAX, CHECKSUM, N_OUT, NU_MAX, RHO_ERR, V_MAX, WITH_DELTA, WITH_GRAD, WITH_SPS, WITH_XSPH
+from .scene import WALL
+from .terms import ETA2
+
+LANES = 8  # particles a task evaluates at once: 8 f32 fill an AVX2 register (4 and 16 were slower at 40k)
+
+
+@ti.data_oriented
+class LanePasses:
+    """Mixin of Simulation (2D, CPU): _forces_lanes and _update_lanes, the lane forms of _forces and _update."""
+
+    @ti.func
+    def _lane_load(self, a0, a1, f: ti.template()):
+        """Lane vector of scalar field f over the chunk [a0, a1) (lanes past a1 repeat a1 - 1)."""
+        out = ti.Vector.zero(float, LANES)
+        for l in ti.static(range(LANES)):
+            out[l] = f[ti.min(a0 + l, a1 - 1)]
+        return out
+
+    @ti.func
+    def _lane_load_vec(self, a0, a1, f: ti.template()):
+        """Lane vectors of the x and y components of vector field f over the chunk [a0, a1)."""
+        ox, oy = ti.Vector.zero(float, LANES), ti.Vector.zero(float, LANES)
+        for l in ti.static(range(LANES)):
+            i = ti.min(a0 + l, a1 - 1)
+            ox[l], oy[l] = f[i][0], f[i][1]
+        return ox, oy
+
+    # Stores back to the fields, lane by lane, component by component, each lane's store in its own branch:
+    # no block then holds one lane's components side by side, which the SLP vectoriser would pack into a
+    # vector, a lane at a time, instead of packing the lanes (measured, present, 40k, 1 thread: _update_lanes
+    # 17 ms with a matrix store a lane, 6.2 ms so).
+    @ti.func
+    def _lane_store(self, a0, a1, f: ti.template(), M):
+        """f[a] = M of each lane a in [a0, a1)."""
+        for l in ti.static(range(LANES)):
+            if a0 + l < a1:
+                f[a0 + l] = M[l]
+
+    @ti.func
+    def _lane_store_vec(self, a0, a1, f: ti.template(), Mx, My):
+        """f[a] = (Mx, My) of each lane a in [a0, a1)."""
+        for l in ti.static(range(LANES)):
+            if a0 + l < a1:
+                f[a0 + l][0] = Mx[l]
+        for l in ti.static(range(LANES)):
+            if a0 + l < a1:
+                f[a0 + l][1] = My[l]
+
+    @ti.func
+    def _lane_checks(self, a0, a1, x1x, x1y, vx, vy, rho1):
+        """The reductions of the divergence check (Simulation._next_state) a chunk at a time: lanes past a1
+        repeat the last particle, which leaves a maximum or a minimum alone; sums and counts take only the
+        chunk's own lanes."""
+        lane = ti.Vector([l for l in ti.static(range(LANES))])
+        own = ti.select(a0 + lane < a1, 1.0, 0.0)
+        ti.atomic_max(self.red[RHO_ERR][None], ti.abs(rho1 / self.rho0 - 1.0).max())
+        self.red[CHECKSUM][None] += (own * (x1x + x1y + vx + vy + rho1 / self.rho0)).sum()
+        self._grow_box(ti.Vector([x1x.min(), x1y.min()]))
+        self._grow_box(ti.Vector([x1x.max(), x1y.max()]))
+        out = own * 0.0
+        if ti.static(not self.periodic[0]):
+            out = ti.max(out, ti.select((x1x < self.box_lo[0]) | (x1x >= self.box_hi[0]), 1.0, 0.0))
+        if ti.static(not self.periodic[1]):
+            out = ti.max(out, ti.select((x1y < self.box_lo[1]) | (x1y >= self.box_hi[1]), 1.0, 0.0))
+        n_out = (own * out).sum()
+        if n_out > 0.0:
+            self.red[N_OUT][None] += n_out
+            ti.atomic_min(self.first_out[None], ti.select(own * out > 0.0, a0 + lane, self.n).min())
+
+    @ti.func
+    def _lane_wrap(self, x1x, x1y):
+        """Lane positions wrapped into [lo, hi) on periodic axes (physics.md 3.8; grid.wrap)."""
+        if ti.static(self.fgrid.periodic[0]):
+            x1x -= self.fgrid.L[0] * ti.floor((x1x - self.fgrid.lo[0]) / self.fgrid.L[0])
+        if ti.static(self.fgrid.periodic[1]):
+            x1y -= self.fgrid.L[1] * ti.floor((x1y - self.fgrid.lo[1]) / self.fgrid.L[1])
+        return x1x, x1y
+
+    @ti.func
+    def _lane_store_matrix(self, a0, a1, f: ti.template(), Mxx, Mxy, Myx, Myy):
+        """f[a] = [[Mxx, Mxy], [Myx, Myy]] of each lane a in [a0, a1)."""
+        for l in ti.static(range(LANES)):
+            if a0 + l < a1:
+                f[a0 + l][0, 0] = Mxx[l]
+        for l in ti.static(range(LANES)):
+            if a0 + l < a1:
+                f[a0 + l][0, 1] = Mxy[l]
+        for l in ti.static(range(LANES)):
+            if a0 + l < a1:
+                f[a0 + l][1, 0] = Myx[l]
+        for l in ti.static(range(LANES)):
+            if a0 + l < a1:
+                f[a0 + l][1, 1] = Myy[l]
+
+    @ti.func
+    def _lane_separation(self, grid: ti.template(), xx, xy, xb):
+        """r_ab = x_a - x_b per lane (minimum image on periodic axes, physics.md 3.8) and r^2, kept >= tiny."""
+        dx, dy = xx - xb[0], xy - xb[1]
+        if ti.static(grid.periodic[0]):
+            dx -= grid.L[0] * ti.round(dx / grid.L[0])
+        if ti.static(grid.periodic[1]):
+            dy -= grid.L[1] * ti.round(dy / grid.L[1])
+        return dx, dy, ti.max(dx * dx + dy * dy, ti.static(1e-12 * self.h * self.h))
+
+    def _forces_lanes(self, nu_m, use_sps, div_v, eps_xsph, delta_coeff, one_pass, stats):
+        """_forces over lanes (same arguments). Whether the SPS stress is on becomes a compile-time option
+        (a branch on it inside the neighbour loop stops the vectorisation: present's pass ran 2 x slower)."""
+        self._forces_lanes_k(nu_m, div_v, delta_coeff, one_pass | (WITH_SPS if use_sps else 0), stats)
+
+    def _update_lanes(self, dt, eps_xsph, delta_coeff, stats):
+        """_update over lanes (same arguments); XSPH and delta-SPH on or off become compile-time options."""
+        self._update_lanes_k(dt, eps_xsph, delta_coeff,
+                             (WITH_XSPH if eps_xsph != 0.0 else 0) | (WITH_DELTA if delta_coeff != 0.0 else 0), stats)
+
+    @ti.kernel
+    def _forces_lanes_k(self, nu_m: float, div_v: ti.i32, delta_coeff: float, one_pass: ti.template(),
+                        stats: ti.types.ndarray()):
+        """a_a = g + pressure + laminar + SPS - v div v (physics.md 3.4), and with one_pass (Verlet, 3.7) also
+        D^n with delta-SPH (3.3, 4.2), grad v^n (3.5) and XSPH (physics.md 2); SPS where one_pass has WITH_SPS."""
+        eta2 = ti.static(ETA2 * self.h * self.h)  # compile-time constants (see Simulation._forces)
+        inv_h = ti.static(1.0 / self.h)
+        c_over_h = ti.static(self.w_norm / self.h)
+        rho_h_grad = ti.static(self.rho_h_grad)
+        for k in ti.static((A_MAX, V_MAX, NU_MAX)):
+            self.red[k][None] = 0.0
+        for t in range(self.fgrid.n_chunks[None]):
+            nu, dv, dc = nu_m, div_v, delta_coeff  # loop-local copies (see Simulation._forces)
+            a0, a1 = self.fgrid.chunk_a0[t], self.fgrid.chunk_a1[t]
+            cc = self.fgrid.coord_of(self.fgrid.chunk_cell[t])
+            xx, xy = self._lane_load_vec(a0, a1, self.x)
+            vx, vy = self._lane_load_vec(a0, a1, self.v)
+            rho_a = self._lane_load(a0, a1, self.rho)
+            pa_r2, inv_rho_a = self._lane_load(a0, a1, self.p_r2), self._lane_load(a0, a1, self.inv_rho)
+            Txx, Txy, Tyx, Tyy = rho_a * 0.0, rho_a * 0.0, rho_a * 0.0, rho_a * 0.0  # T_a / rho_a^2
+            if ti.static(one_pass & WITH_SPS):
+                for l in ti.static(range(LANES)):
+                    T = self.tau_r2[ti.min(a0 + l, a1 - 1)]
+                    Txx[l], Txy[l], Tyx[l], Tyy[l] = T[0, 0], T[0, 1], T[1, 0], T[1, 1]
+            ax, ay, D, D_diff = rho_a * 0.0, rho_a * 0.0, rho_a * 0.0, rho_a * 0.0
+            Gxx, Gxy, Gyx, Gyy = rho_a * 0.0, rho_a * 0.0, rho_a * 0.0, rho_a * 0.0
+            xsx, xsy = rho_a * 0.0, rho_a * 0.0
+            for gi, grid in ti.static(self.grids):  # 0: fluid neighbours, 1: wall neighbours
+                for s in range(grid.n_segments):
+                    b0, b1 = grid.segment(cc, s)
+                    for b in range(b0, b1):
+                        dx, dy, r2 = self._lane_separation(grid, xx, xy, self.x[b])
+                        q, F, inv_r2e = K.grad_w_factor(r2, inv_h, c_over_h, eta2)
+                        gx, gy = F * dx, F * dy  # grad_a W_ab
+                        m_b, vb, inv_rho_b = self.m[b], self.v[b], self.inv_rho[b]
+                        dvx, dvy = vx - vb[0], vy - vb[1]  # v_ab; walls: their own velocity (3.6)
+                        P = terms.pressure_coeff(m_b, pa_r2, self.p_r2[b])
+                        ax += P * gx
+                        ay += P * gy
+                        D += m_b * (dvx * gx + dvy * gy)  # continuity (3.3)
+                        noslip = 1.0
+                        if ti.static(gi == 1):  # no-slip walls: the ghost velocity; free-slip: left out (3.6)
+                            noslip = ti.select(self.kind[b] == WALL, 1.0, 0.0)
+                            vg = self.v_ghost[b]
+                            dvx, dvy = vx - vg[0], vy - vg[1]
+                        Lc = noslip * terms.laminar_coeff(m_b, nu, inv_rho_a + inv_rho_b, F * r2, inv_r2e)
+                        ax += Lc * dvx
+                        ay += Lc * dvy
+                        if ti.static(one_pass & WITH_SPS):  # m_b (T_a/rho_a^2 + T_b/rho_b^2) . gW (3.4)
+                            Tb = self.tau_r2[b]
+                            ax += m_b * ((Txx + Tb[0, 0]) * gx + (Txy + Tb[0, 1]) * gy)
+                            ay += m_b * ((Tyx + Tb[1, 0]) * gx + (Tyy + Tb[1, 1]) * gy)
+                        if ti.static(one_pass & WITH_GRAD):  # -V_b v_ab (x) gW (3.5); walls: no-slip only
+                            Vb = noslip * m_b * inv_rho_b
+                            Gxx -= Vb * dvx * gx
+                            Gxy -= Vb * dvx * gy
+                            Gyx -= Vb * dvy * gx
+                            Gyy -= Vb * dvy * gy
+                        if ti.static(gi == 0 and (one_pass & WITH_XSPH)):  # c (v_b - v_a)
+                            X = terms.xsph_coeff(m_b, rho_a, self.rho[b], K.w(q, self.w_norm))
+                            xsx -= X * dvx
+                            xsy -= X * dvy
+                        if ti.static(gi == 0 and (one_pass & WITH_DELTA)):  # fluid-fluid pairs only (4.2)
+                            rho_h = rho_h_grad[0] * dx + rho_h_grad[1] * dy
+                            D_diff += terms.density_diffusion_lanes(m_b * inv_rho_b, rho_a - self.rho[b], rho_h,
+                                                                    F * r2, inv_r2e, dc)
+            if dv != 0:  # -v (div v) = v_a (drho_a/dt) / rho_a, paper eq. 13 (physics.md 3.4)
+                ax += vx * D * inv_rho_a
+                ay += vy * D * inv_rho_a
+            gx_body, gy_body = ti.static(self.body)
+            self._lane_store_vec(a0, a1, self.acc, ax + gx_body, ay + gy_body)
+            self._lane_store(a0, a1, self.drho, D + D_diff)
+            if ti.static(one_pass & WITH_DELTA):
+                self._lane_store(a0, a1, self.drho_diff, D_diff)
+            if ti.static(one_pass & WITH_XSPH):
+                self._lane_store_vec(a0, a1, self.xs, xsx, xsy)
+            if ti.static(one_pass & WITH_GRAD):
+                self._lane_store_matrix(a0, a1, self.grad_v_n, Gxx, Gxy, Gyx, Gyy)
+            # the chunk's maxima (lanes past a1 repeat the last particle, which leaves a maximum alone)
+            ti.atomic_max(self.red[A_MAX][None], ti.sqrt(ax * ax + ay * ay).max())
+            ti.atomic_max(self.red[V_MAX][None], ti.sqrt(vx * vx + vy * vy).max())
+            ti.atomic_max(self.red[NU_MAX][None], self._lane_load(a0, a1, self.nu_t).max())
+        self._pack_stats((A_MAX, V_MAX, NU_MAX), stats)
+
+    @ti.kernel
+    def _update_lanes_k(self, dt: float, eps_xsph: float, delta_coeff: float, on: ti.template(),
+                        stats: ti.types.ndarray()):
+        """_update over lanes: v^{n+1}, rho^{n+1} = rho^n + dt D(r^n, v^{n+1}) (+ delta-SPH), grad v, XSPH and
+        r^{n+1} (physics.md 3.3, 3.5, 3.7, 4.2)."""
+        eta2 = ti.static(ETA2 * self.h * self.h)
+        inv_h = ti.static(1.0 / self.h)
+        c_over_h = ti.static(self.w_norm / self.h)
+        rho_h_grad = ti.static(self.rho_h_grad)
+        self.first_out[None] = self.n
+        self._reset_stats((RHO_ERR, CHECKSUM, N_OUT))
+        self._reset_box()
+        for i in range(self.nf):  # the kick v^{n+1} = v^n + dt a^n, once per particle
+            self.v_n[i] = self.v[i] + dt * self.acc[i]
+        for t in range(self.fgrid.n_chunks[None]):
+            dt_, eps, dc = dt, eps_xsph, delta_coeff  # loop-local copies (see Simulation._forces)
+            a0, a1 = self.fgrid.chunk_a0[t], self.fgrid.chunk_a1[t]
+            cc = self.fgrid.coord_of(self.fgrid.chunk_cell[t])
+            xx, xy = self._lane_load_vec(a0, a1, self.x)
+            vx, vy = self._lane_load_vec(a0, a1, self.v_n)  # v^{n+1}
+            rho_a = self._lane_load(a0, a1, self.rho)
+            D = rho_a * 0.0
+            Gxx, Gxy, Gyx, Gyy = rho_a * 0.0, rho_a * 0.0, rho_a * 0.0, rho_a * 0.0
+            xsx, xsy = rho_a * 0.0, rho_a * 0.0
+            for gi, grid in ti.static(self.grids):  # 0: fluid neighbours, 1: wall neighbours
+                for s in range(grid.n_segments):
+                    b0, b1 = grid.segment(cc, s)
+                    for b in range(b0, b1):
+                        dx, dy, r2 = self._lane_separation(grid, xx, xy, self.x[b])
+                        q, F, inv_r2e = K.grad_w_factor(r2, inv_h, c_over_h, eta2)
+                        gx, gy = F * dx, F * dy
+                        m_b = self.m[b]
+                        Vb = m_b * self.inv_rho[b]
+                        if ti.static(gi == 0):
+                            vb1 = self.v_n[b]
+                            dvx, dvy = vx - vb1[0], vy - vb1[1]
+                            D += m_b * (dvx * gx + dvy * gy)  # continuity with v^{n+1} (3.3, 3.7)
+                            Gxx -= Vb * dvx * gx  # -V_b v_ab (x) gW (3.5)
+                            Gxy -= Vb * dvx * gy
+                            Gyx -= Vb * dvy * gx
+                            Gyy -= Vb * dvy * gy
+                            if ti.static(on & WITH_XSPH):  # XSPH c (v_b - v_a) (physics.md 2)
+                                X = terms.xsph_coeff(m_b, rho_a, self.rho[b], K.w(q, self.w_norm))
+                                xsx -= X * dvx
+                                xsy -= X * dvy
+                            if ti.static(on & WITH_DELTA):  # delta-SPH, fluid-fluid pairs only (4.2)
+                                rho_h = rho_h_grad[0] * dx + rho_h_grad[1] * dy
+                                D += terms.density_diffusion_lanes(Vb, rho_a - self.rho[b], rho_h, F * r2, inv_r2e,
+                                                                   dc)
+                        else:
+                            vw = self.v[b]  # the wall's own velocity in continuity (3.6)
+                            D += m_b * ((vx - vw[0]) * gx + (vy - vw[1]) * gy)
+                            vg = self.v_ghost[b]  # no-slip: the ghost velocity; free-slip: zero gradient
+                            Vg = ti.select(self.kind[b] == WALL, Vb, 0.0)
+                            dgx, dgy = vx - vg[0], vy - vg[1]
+                            Gxx -= Vg * dgx * gx
+                            Gxy -= Vg * dgx * gy
+                            Gyx -= Vg * dgy * gx
+                            Gyy -= Vg * dgy * gy
+            rho1 = rho_a + dt_ * D
+            x1x, x1y = self._lane_wrap(xx + dt_ * (vx + eps * xsx), xy + dt_ * (vy + eps * xsy))
+            self._lane_store(a0, a1, self.drho, D)  # the density rate applied (overwrites _forces' kinematic one)
+            self._lane_store_matrix(a0, a1, self.grad_v_n, Gxx, Gxy, Gyx, Gyy)
+            self._lane_store_vec(a0, a1, self.x_n, x1x, x1y)
+            self._lane_store(a0, a1, self.rho_n, rho1)
+            for l in ti.static(range(LANES)):
+                a = a0 + l
+                if a < a1:
+                    self.m_n[a], self.kind_n[a], self.pid_n[a] = self.m[a], self.kind[a], self.pid[a]
+            self._lane_checks(a0, a1, x1x, x1y, vx, vy, rho1)
+        self._pack_stats((RHO_ERR, CHECKSUM, N_OUT), stats)

@@ -1,0 +1,150 @@
+"""The 2D pair passes over lanes (solver/lanes.py) against the passes over particles (Simulation._forces,
+Simulation._update): the same terms to f32 round-off, periodic axes and free-slip walls included, and
+bit-identical runs on 1 and 2 threads."""
+import numpy as np
+import pytest
+
+from solver import Params, Simulation, scene
+from solver.scene import FLUID, WALL, WALL_SLIP, Scene, lattice
+
+SUMS = ("acc", "drho", "drho_diff", "grad_v_n", "xs")
+
+
+def jittered_column(seed):
+    """A jittered, moving dam-break column (walls, a free surface, every term), half its walls free-slip."""
+    sc = scene.dam_break(0.0073)
+    rng = np.random.default_rng(seed)
+    f = sc.kind == FLUID
+    sc.x[f] += 0.15 * sc.dx * rng.uniform(-1, 1, (f.sum(), 2))
+    sc.v[f] = 0.3 * rng.standard_normal((f.sum(), 2))
+    w = np.flatnonzero(sc.kind == WALL)
+    sc.kind[w[::2]] = WALL_SLIP  # no-slip and free-slip walls side by side (physics.md 3.6)
+    return sc
+
+
+def periodic_shear(drift=0.0):
+    """u = drift + 2 y plus noise on a jittered lattice, periodic in x, no-slip bed below, free surface above."""
+    rng = np.random.default_rng(9)
+    dx, nx, ny = 0.01, 24, 16
+    x = lattice((0.0, 0.0), (nx, ny), dx) + 0.1 * dx * rng.uniform(-1, 1, (nx * ny, 2))
+    v = np.stack([drift + 2.0 * x[:, 1], 0.05 * rng.standard_normal(len(x))], -1)
+    bed = lattice((0.0, -3 * dx), (nx, 3), dx)
+    return Scene(name="shear", dim=2, dx=dx, h=1.3 * dx, x=np.concatenate([x, bed]),
+                 v=np.concatenate([v, np.zeros_like(bed)]), rho=np.full(len(x) + len(bed), 1000.0),
+                 kind=np.concatenate([np.full(len(x), FLUID, np.int8), np.full(len(bed), WALL, np.int8)]),
+                 box_lo=(0.0, -0.05), box_hi=(nx * dx, ny * dx + 0.1), periodic=(True, False),
+                 body_force=(0.0, -9.81), c0=10.0)
+
+
+def _force_sums(sim, forces):
+    c = sim._coefficients()
+    sim._prepass(c["cs_delta2"], c["use_sps"])
+    for k in SUMS:  # nothing left over from the other pass
+        getattr(sim, k).fill(0.0)
+    forces(c["nu_m"], c["use_sps"], c["div_v"], c["eps_xsph"], c["delta_coeff"], c["one_pass"], sim.stats)
+    out = {k: getattr(sim, k).to_numpy()[: sim.nf].copy() for k in SUMS}
+    out["stats"] = sim.stats[:3].copy()
+    return out
+
+
+def _close(got, ref, tol=2e-6):
+    for k, full in ref.items():
+        assert np.abs(got[k] - full).max() <= tol * (np.abs(full).max() + 1e-30), k
+
+
+@pytest.mark.parametrize("method,delta_sph,integrator", [("sph", 0.0, "verlet"), ("present", 0.1, "verlet"),
+                                                        ("xsph", 0.1, "verlet"), ("sph", 0.0, "symplectic"),
+                                                        ("present", 0.0, "symplectic"), ("xsph", 0.0, "symplectic")])
+def test_lane_forces_equal_the_pass_over_particles(method, delta_sph, integrator):
+    """Accelerations, density rate, delta-SPH, grad v, XSPH and the reductions (Verlet: the one pass and
+    its extra terms; symplectic: the force pass before _update)."""
+    sim = Simulation(jittered_column(5), Params(method=method, integrator=integrator, delta_sph=delta_sph))
+    assert sim.lanes_capable
+    ref, got = _force_sums(sim, sim._forces), _force_sums(sim, sim._forces_lanes)
+    _close(got, ref)
+    assert np.abs(ref["acc"]).max() > 1.0 and np.abs(ref["drho"]).max() > 1.0  # nothing trivially zero
+    if method == "present" and integrator == "verlet":  # the only variant whose force pass writes grad v
+        assert np.abs(ref["grad_v_n"]).max() > 1.0
+    if method == "xsph" and integrator == "verlet":
+        assert np.abs(ref["xs"]).max() > 0.01
+    if delta_sph:
+        assert np.abs(ref["drho_diff"]).max() > 1.0
+
+
+@pytest.mark.parametrize("integrator", ["verlet", "symplectic"])
+def test_lane_forces_on_a_periodic_axis(integrator):
+    """Minimum image across x (physics.md 3.8) in the lanes as in the pass over particles, with the SPS stress."""
+    sim = Simulation(periodic_shear(), Params(method="present", integrator=integrator, cs=0.2))
+    sim.step()  # a velocity gradient for the SPS stress
+    ref, got = _force_sums(sim, sim._forces), _force_sums(sim, sim._forces_lanes)
+    _close(got, ref)
+    x = sim.x.to_numpy()[: sim.nf, 0]
+    edge = (x < 2.6 * sim.h) | (x > x.max() - 2.6 * sim.h)  # particles whose neighbours lie across the face
+    assert edge.sum() > 50 and np.abs(ref["acc"][edge]).max() > 1.0
+
+
+@pytest.mark.parametrize("method,delta_sph,scene_of", [("sph", 0.0, "column"), ("present", 0.1, "column"),
+                                                       ("xsph", 0.1, "column"), ("present", 0.0, "periodic"),
+                                                       ("xsph", 0.0, "periodic")])
+def test_lane_update_equals_the_pass_over_particles(method, delta_sph, scene_of):
+    """The symplectic second pass: v, rho and r of step n+1 (wrapped on the periodic axis), the density
+    rate, grad v and the reductions."""
+    sc = jittered_column(6) if scene_of == "column" else periodic_shear(drift=1.0)
+    dt = 2e-3 if scene_of == "column" else 1e-2  # one update, not a run: 1 cm, so particles cross x = L
+    sim = Simulation(sc, Params(method=method, integrator="symplectic", delta_sph=delta_sph))
+    c = sim._coefficients()
+    x0 = sim.x.to_numpy()[: sim.nf].copy()
+    out = []
+    for update in (sim._update, sim._update_lanes):
+        sim._prepass(c["cs_delta2"], c["use_sps"])
+        sim._forces(c["nu_m"], c["use_sps"], c["div_v"], 0.0, 0.0, 0, sim.stats)
+        update(dt, c["eps_xsph"], c["delta_coeff"], sim.stats)
+        out.append({k: getattr(sim, k).to_numpy()[: sim.nf].copy() for k in ("v_n", "rho_n", "x_n", "drho",
+                                                                               "grad_v_n")})
+        out[-1]["stats"] = sim.stats[3:6].copy()
+    _close(out[1], out[0])
+    moved = [o["x_n"] - x0 for o in out]  # the displacement itself, to the round-off of r (f32 ulp)
+    assert np.abs(moved[1] - moved[0]).max() <= 1e-4 * np.abs(moved[0]).max()
+    assert np.abs(out[0]["drho"]).max() > 1.0 and np.abs(out[0]["grad_v_n"]).max() > 1.0
+    if scene_of == "periodic":  # some particles crossed x = L or x = 0 and were wrapped
+        assert np.abs(moved[0][:, 0]).max() > 0.5 * sc.box_hi[0]
+
+
+def test_lanes_in_2d_on_the_cpu_from_lanes_min_fluid_on():
+    small = Simulation(scene.dam_break(0.0073))  # 800 fluid particles
+    assert small.lanes_capable and not small.lanes and small.pair_passes == "particles"
+    assert Simulation(periodic_shear()).lanes_capable
+    assert not Simulation(scene.dam_break(0.02, dim=3)).lanes_capable
+    big = Simulation(scene.dam_break(0.146 / 60))  # 7,200 fluid particles
+    assert big.lanes and big.pair_passes == "lanes"
+
+
+SAME_ORDER = """
+import sys, numpy as np
+from solver import backend, Params, Simulation, scene
+backend.init("cpu", "f32", int(sys.argv[1]))
+out = {}
+for integrator in ("verlet", "symplectic"):
+    sim = Simulation(scene.dam_break(0.0073), Params(method="present", integrator=integrator, delta_sph=0.1))
+    sim.lanes = True  # below LANES_MIN_FLUID: switched on by hand to test them on a small scene
+    sim.choose_passes()
+    sim.advance_to(0.02)
+    s = sim.snapshot()
+    out.update({f"{integrator}_x": s.x, f"{integrator}_v": s.v, f"{integrator}_rho": s.rho})
+np.savez(sys.argv[2], **out)
+"""
+
+
+def test_lane_passes_are_bit_identical_on_1_and_2_threads(tmp_path):
+    """Each particle's sums come in a fixed order (one chunk a task, its neighbours in cell order)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    out = []
+    for threads in (1, 2):
+        f = tmp_path / f"t{threads}.npz"
+        subprocess.run([sys.executable, "-c", SAME_ORDER, str(threads), str(f)], cwd=root, check=True, timeout=300)
+        out.append(np.load(f))
+    for k in out[0].files:  # x, v, rho after Verlet and after symplectic steps
+        assert np.array_equal(out[0][k], out[1][k]), k
