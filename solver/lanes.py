@@ -154,11 +154,12 @@ class LanePasses:
             vx, vy = self._lane_load_vec(a0, a1, self.v)
             rho_a = self._lane_load(a0, a1, self.rho)
             pa_r2, inv_rho_a = self._lane_load(a0, a1, self.p_r2), self._lane_load(a0, a1, self.inv_rho)
-            Txx, Txy, Tyx, Tyy = rho_a * 0.0, rho_a * 0.0, rho_a * 0.0, rho_a * 0.0  # T_a / rho_a^2
+            # T_a / rho_a^2, symmetric (T = 2 rho nu_t S, terms.smagorinsky): three components
+            Txx, Txy, Tyy = rho_a * 0.0, rho_a * 0.0, rho_a * 0.0
             if ti.static(one_pass & WITH_SPS):
                 for l in ti.static(range(LANES)):
                     T = self.tau_r2[ti.min(a0 + l, a1 - 1)]
-                    Txx[l], Txy[l], Tyx[l], Tyy[l] = T[0, 0], T[0, 1], T[1, 0], T[1, 1]
+                    Txx[l], Txy[l], Tyy[l] = T[0, 0], T[0, 1], T[1, 1]
             ax, ay, D, D_diff = rho_a * 0.0, rho_a * 0.0, rho_a * 0.0, rho_a * 0.0
             Gxx, Gxy, Gyx, Gyy = rho_a * 0.0, rho_a * 0.0, rho_a * 0.0, rho_a * 0.0
             xsx, xsy = rho_a * 0.0, rho_a * 0.0
@@ -185,8 +186,9 @@ class LanePasses:
                         ay += Lc * dvy
                         if ti.static(one_pass & WITH_SPS):  # m_b (T_a/rho_a^2 + T_b/rho_b^2) . gW (3.4)
                             Tb = self.tau_r2[b]
-                            ax += m_b * ((Txx + Tb[0, 0]) * gx + (Txy + Tb[0, 1]) * gy)
-                            ay += m_b * ((Tyx + Tb[1, 0]) * gx + (Tyy + Tb[1, 1]) * gy)
+                            Sxy = Txy + Tb[0, 1]
+                            ax += m_b * ((Txx + Tb[0, 0]) * gx + Sxy * gy)
+                            ay += m_b * (Sxy * gx + (Tyy + Tb[1, 1]) * gy)
                         if ti.static(one_pass & WITH_GRAD):  # -V_b v_ab (x) gW (3.5); walls: no-slip only
                             Vb = noslip * m_b * inv_rho_b
                             Gxx -= Vb * dvx * gx

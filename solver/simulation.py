@@ -161,6 +161,7 @@ class Simulation(LanePasses):
         self.wall_wet = ti.field(ti.i32, self.wgrid.n_cells)  # 1 where a wall cell had fluid near last prepass
         self.wall_cells = ti.field(ti.i32, max(self.nw, 1))  # the non-empty wall cells (built once)
         self.n_wall_cells = 0
+        self._sps_clear = True  # nu_t and T / rho^2 of the fluid are all 0 (see _prepass)
         # bounding box of the fluid, one 0-D field per axis and side (thread-local atomics, see red)
         self.fluid_lo = [ti.field(real, ()) for _ in range(d)]
         self.fluid_hi = [ti.field(real, ()) for _ in range(d)]
@@ -282,7 +283,9 @@ class Simulation(LanePasses):
             if ti.static(with_prev):
                 self.v_prev[i] = self.v_prev_n[j]
                 self.rho_prev[i] = self.rho_prev_n[j]
-            self.p[i] = eos.pressure(self.rho[i], self.rho0, self.B)  # eq. 16 (walls: overwritten in _prepass)
+            p = eos.pressure(self.rho_n[j], self.rho0, self.B)  # eq. 16 (walls: overwritten in _prepass)
+            self.p[i] = p
+            self._pair_factors(i, 1.0 / self.rho_n[j])
 
     @ti.kernel
     def _copy_prev(self):
@@ -292,15 +295,22 @@ class Simulation(LanePasses):
             self.rho_prev_n[a] = self.rho_n[a]
 
     # ------------------------------------------------------------ kernels
+    def _prepass(self, cs_delta2, use_sps):
+        """Fluid: nu_t and T = 2 rho nu_t S (3.5). Walls: Adami state (physics.md 3.6). The fluid part runs
+        only where the SPS stress is on, or once after it was, to set nu_t and T back to 0 (the sort's
+        gather gives the fluid its pair factors)."""
+        fluid = bool(use_sps) or not self._sps_clear
+        self._prepass_k(cs_delta2, use_sps, fluid)
+        self._sps_clear = not use_sps
+
     @ti.kernel
-    def _prepass(self, cs_delta2: float, use_sps: ti.i32):
-        """Fluid: nu_t and T = 2 rho nu_t S (3.5). Walls: Adami state (physics.md 3.6).
-        One parallel loop over the fluid particles and the wall cells (starting a parallel task costs about
-        0.08 ms on this VM). Taichi's CPU backend gives each of the T threads one contiguous part of a
-        range-for: part p holds the p-th slice of the fluid, then every T-th wall cell from p (the wet ones
-        sit low in the tank)."""
+    def _prepass_k(self, cs_delta2: float, use_sps: ti.i32, fluid: ti.template()):
+        """One parallel loop over the fluid particles (where `fluid`) and the wall cells (starting a parallel
+        task costs about 0.08 ms on this VM). Taichi's CPU backend gives each of the T threads one contiguous
+        part of a range-for: part p holds the p-th slice of the fluid, then every T-th wall cell from p (the
+        wet ones sit low in the tank)."""
         n_w = ti.static(self.n_workers)
-        per_f = ti.static((self.nf + self.n_workers - 1) // self.n_workers)
+        per_f = ti.static((self.nf + self.n_workers - 1) // self.n_workers if fluid else 0)
         per_w = ti.static((self.n_wall_cells + self.n_workers - 1) // self.n_workers)
         for t in range((per_f + per_w) * n_w):
             p, r = t // (per_f + per_w), t % (per_f + per_w)
@@ -309,10 +319,8 @@ class Simulation(LanePasses):
                 nu_t, T = 0.0, ti.Matrix.zero(float, self.dim, self.dim)
                 if use_sps != 0:
                     nu_t, T = terms.smagorinsky(self.grad_v[a], cs_delta2, self.rho[a])
-                inv_rho = 1.0 / self.rho[a]
                 self.nu_t[a] = nu_t
-                self.tau_r2[a] = T * inv_rho * inv_rho
-                self._pair_factors(a, inv_rho)
+                self.tau_r2[a] = T * self.inv_rho[a] * self.inv_rho[a]
             elif r >= per_f and k < self.n_wall_cells:
                 self._wall_cell_state(k)
 

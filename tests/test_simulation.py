@@ -368,3 +368,20 @@ def test_verlet_state_loaded_into_a_symplectic_run_then_switched_resumes_exactly
         b.step()
     np.testing.assert_array_equal(a.state()["x"], b.state()["x"])
     np.testing.assert_array_equal(a.state()["v"], b.state()["v"])
+
+
+def test_a_switch_from_present_to_sph_sets_the_eddy_viscosity_back_to_zero():
+    """The pre-pass skips the fluid when the SPS stress is off, once nu_t and T are 0 again: after present
+    steps, the first sph step's dt must not see present's nu_t (physics.md 3.7), nor later snapshots."""
+    sim = Simulation(shear_scene(), Params(method="present", cs=0.2))
+    for _ in range(3):
+        sim.step()
+    assert sim.stats[2] > 0.0 and sim.snapshot().nu_t.max() > 0.0  # NU_MAX: present has eddy viscosity
+    sim.set_method("sph")
+    for _ in range(3):
+        sim.step()
+        assert sim.stats[2] == 0.0
+    assert np.all(sim.snapshot().nu_t == 0.0)
+    sim.set_method("present")
+    sim.step()
+    assert sim.stats[2] > 0.0
