@@ -141,6 +141,7 @@ class LanePasses:
         """a_a = g + pressure + laminar + SPS - v div v (physics.md 3.4), and with one_pass (Verlet, 3.7) also
         D^n with delta-SPH (3.3, 4.2), grad v^n (3.5) and XSPH (physics.md 2); SPS where one_pass has WITH_SPS."""
         eta2 = ti.static(ETA2 * self.h * self.h)  # compile-time constants (see Simulation._forces)
+        m_b = ti.static(self.mass)  # every particle carries rho0 dx^d (scene.py): no load a pair
         inv_h = ti.static(1.0 / self.h)
         c_over_h = ti.static(self.w_norm / self.h)
         rho_h_grad = ti.static(self.rho_h_grad)
@@ -170,7 +171,7 @@ class LanePasses:
                         dx, dy, r2 = self._lane_separation(grid, xx, xy, self.x[b])
                         q, F, inv_r2e = K.grad_w_factor(r2, inv_h, c_over_h, eta2)
                         gx, gy = F * dx, F * dy  # grad_a W_ab
-                        m_b, vb, inv_rho_b = self.m[b], self.v[b], self.inv_rho[b]
+                        vb, inv_rho_b = self.v[b], self.inv_rho[b]
                         dvx, dvy = vx - vb[0], vy - vb[1]  # v_ab; walls: their own velocity (3.6)
                         P = terms.pressure_coeff(m_b, pa_r2, self.p_r2[b])
                         ax += P * gx
@@ -227,6 +228,7 @@ class LanePasses:
         """_update over lanes: v^{n+1}, rho^{n+1} = rho^n + dt D(r^n, v^{n+1}) (+ delta-SPH), grad v, XSPH and
         r^{n+1} (physics.md 3.3, 3.5, 3.7, 4.2)."""
         eta2 = ti.static(ETA2 * self.h * self.h)
+        m_b = ti.static(self.mass)  # every particle carries rho0 dx^d (scene.py)
         inv_h = ti.static(1.0 / self.h)
         c_over_h = ti.static(self.w_norm / self.h)
         rho_h_grad = ti.static(self.rho_h_grad)
@@ -252,7 +254,6 @@ class LanePasses:
                         dx, dy, r2 = self._lane_separation(grid, xx, xy, self.x[b])
                         q, F, inv_r2e = K.grad_w_factor(r2, inv_h, c_over_h, eta2)
                         gx, gy = F * dx, F * dy
-                        m_b = self.m[b]
                         Vb = m_b * self.inv_rho[b]
                         if ti.static(gi == 0):
                             vb1 = self.v_n[b]

@@ -100,6 +100,7 @@ class Simulation(LanePasses):
         self.n = scene.n
         self.n_fluid = scene.n_fluid
         self.h = float(scene.h)
+        self.mass = float(scene.mass)  # rho0 dx^d, every particle's (scene.py)
         self.rho0 = float(scene.rho0)
         self.B = float(scene.B)
         self.c0 = float(scene.c0)
@@ -234,7 +235,7 @@ class Simulation(LanePasses):
         self.acc.fill(0.0)
         if self.nw > 0:
             self.wgrid.build(self.x_n, self.nw)
-            self._gather(self.wgrid.perm, self.nf, self.nw, False)  # walls: no Verlet state
+            self._gather(self.wgrid.perm, self.nf, self.nw, False, True)  # walls: no Verlet state
             cells = np.flatnonzero(np.diff(self.wgrid.cell_start.to_numpy()) > 0).astype(np.int32)
             self.wall_cells.from_numpy(np.pad(cells, (0, self.wall_cells.shape[0] - len(cells))))
             self.n_wall_cells = len(cells)
@@ -266,16 +267,19 @@ class Simulation(LanePasses):
         # step n-1 travels only when a Verlet step can read it (symplectic steps reset verlet_steps to 0,
         # and a Verlet step after them is an Euler step)
         with_prev = self.params.integrator == "verlet" or self.verlet_steps > 0
-        self._gather(self.fgrid.perm, 0, self.nf, with_prev)
+        # grad v travels only when the last pass wrote it (Verlet steps of sph and xsph do not: grad_valid)
+        self._gather(self.fgrid.perm, 0, self.nf, with_prev, self.grad_valid)
 
     @ti.kernel
-    def _gather(self, perm: ti.template(), base: ti.i32, n: ti.i32, with_prev: ti.template()):
+    def _gather(self, perm: ti.template(), base: ti.i32, n: ti.i32, with_prev: ti.template(),
+                with_grad: ti.template()):
         for k in range(n):
             i, j = base + k, perm[k]
             self.x[i] = self.x_n[j]
             self.v[i] = self.v_n[j]
             self.rho[i] = self.rho_n[j]
-            self.grad_v[i] = self.grad_v_n[j]
+            if ti.static(with_grad):
+                self.grad_v[i] = self.grad_v_n[j]
             self.m[i] = self.m_n[j]
             self.kind[i] = self.kind_n[j]
             self.pid[i] = self.pid_n[j]
