@@ -116,14 +116,19 @@ class LanePasses:
                 f[a0 + l][1, 1] = Myy[l]
 
     @ti.func
-    def _lane_separation(self, grid: ti.template(), xx, xy, xb):
-        """r_ab = x_a - x_b per lane (minimum image on periodic axes, physics.md 3.8) and r^2, kept >= tiny."""
+    def _lane_pair(self, grid: ti.template(), xx, xy, b):
+        """Per lane a and neighbour b of `grid`: r_ab = x_a - x_b (minimum image on periodic axes, physics.md
+        3.8), r^2 (kept >= 1e-12 h^2 for the self pair) and kernel.grad_w_factor's q, F and 1/(r^2 + eta^2)."""
+        xb = self.x[b]
         dx, dy = xx - xb[0], xy - xb[1]
         if ti.static(grid.periodic[0]):
             dx -= grid.L[0] * ti.round(dx / grid.L[0])
         if ti.static(grid.periodic[1]):
             dy -= grid.L[1] * ti.round(dy / grid.L[1])
-        return dx, dy, ti.max(dx * dx + dy * dy, ti.static(1e-12 * self.h * self.h))
+        r2 = ti.max(dx * dx + dy * dy, ti.static(1e-12 * self.h * self.h))
+        q, F, inv_r2e = K.grad_w_factor(r2, ti.static(1.0 / self.h), ti.static(self.w_norm / self.h),
+                                        ti.static(ETA2 * self.h * self.h))
+        return dx, dy, r2, q, F, inv_r2e
 
     def _forces_lanes(self, nu_m, use_sps, div_v, eps_xsph, delta_coeff, one_pass, stats):
         """_forces over lanes (same arguments). Whether the SPS stress is on becomes a compile-time option
@@ -140,10 +145,8 @@ class LanePasses:
                         stats: ti.types.ndarray()):
         """a_a = g + pressure + laminar + SPS - v div v (physics.md 3.4), and with one_pass (Verlet, 3.7) also
         D^n with delta-SPH (3.3, 4.2), grad v^n (3.5) and XSPH (physics.md 2); SPS where one_pass has WITH_SPS."""
-        eta2 = ti.static(ETA2 * self.h * self.h)  # compile-time constants (see Simulation._forces)
-        m_b = ti.static(self.mass)  # every particle carries rho0 dx^d (scene.py): no load a pair
-        inv_h = ti.static(1.0 / self.h)
-        c_over_h = ti.static(self.w_norm / self.h)
+        # compile-time constants (see Simulation._forces); every particle carries rho0 dx^d (scene.py)
+        m_b = ti.static(self.mass)
         rho_h_grad = ti.static(self.rho_h_grad)
         for k in ti.static((A_MAX, V_MAX, NU_MAX)):
             self.red[k][None] = 0.0
@@ -168,9 +171,8 @@ class LanePasses:
                 for s in range(grid.n_segments):
                     b0, b1 = grid.segment(cc, s)
                     for b in range(b0, b1):
-                        dx, dy, r2 = self._lane_separation(grid, xx, xy, self.x[b])
-                        q, F, inv_r2e = K.grad_w_factor(r2, inv_h, c_over_h, eta2)
-                        gx, gy = F * dx, F * dy  # grad_a W_ab
+                        dx, dy, r2, q, F, inv_r2e = self._lane_pair(grid, xx, xy, b)
+                        gx, gy = F * dx, F * dy  # grad_a W_ab = F r_ab
                         vb, inv_rho_b = self.v[b], self.inv_rho[b]
                         dvx, dvy = vx - vb[0], vy - vb[1]  # v_ab; walls: their own velocity (3.6)
                         P = terms.pressure_coeff(m_b, pa_r2, self.p_r2[b])
@@ -227,10 +229,7 @@ class LanePasses:
                         stats: ti.types.ndarray()):
         """_update over lanes: v^{n+1}, rho^{n+1} = rho^n + dt D(r^n, v^{n+1}) (+ delta-SPH), grad v, XSPH and
         r^{n+1} (physics.md 3.3, 3.5, 3.7, 4.2)."""
-        eta2 = ti.static(ETA2 * self.h * self.h)
-        m_b = ti.static(self.mass)  # every particle carries rho0 dx^d (scene.py)
-        inv_h = ti.static(1.0 / self.h)
-        c_over_h = ti.static(self.w_norm / self.h)
+        m_b = ti.static(self.mass)  # compile-time constant: every particle carries rho0 dx^d (scene.py)
         rho_h_grad = ti.static(self.rho_h_grad)
         self.first_out[None] = self.n
         self._reset_stats((RHO_ERR, CHECKSUM, N_OUT))
@@ -251,9 +250,8 @@ class LanePasses:
                 for s in range(grid.n_segments):
                     b0, b1 = grid.segment(cc, s)
                     for b in range(b0, b1):
-                        dx, dy, r2 = self._lane_separation(grid, xx, xy, self.x[b])
-                        q, F, inv_r2e = K.grad_w_factor(r2, inv_h, c_over_h, eta2)
-                        gx, gy = F * dx, F * dy
+                        dx, dy, r2, q, F, inv_r2e = self._lane_pair(grid, xx, xy, b)
+                        gx, gy = F * dx, F * dy  # grad_a W_ab = F r_ab
                         Vb = m_b * self.inv_rho[b]
                         if ti.static(gi == 0):
                             vb1 = self.v_n[b]
