@@ -52,9 +52,9 @@ from .passes import (A_MAX, CHECKSUM, N_OUT, N_STATS, NU_MAX, ONE_PASS, RHO_ERR,
 from .scene import FLUID, WALL, WALL_SLIP, Scene
 from .terms import ETA2
 
-# fluid particles from which the step runs the lane passes: A/B against the passes over particles, 2 threads,
-# whole steps: 3.2k level within the noise (-12 to +18 %), 10k +16 to +29 %, 40k +6 to +42 % (docs/benchmarks.md,
-# session 8). Below it the passes over particles also compile in about half the time (1.3 s less a scene).
+# fluid particles from which the step runs the lane passes: A/B against session 7's passes, 2 threads, whole
+# steps: 3.2k level within the noise (-8 to +18 %), 10k +16 to +29 %, 40k -6 to +42 % (docs/benchmarks.md,
+# session 8). Below it a scene also compiles 2 - 2.7 s faster with the passes over particles.
 LANES_MIN_FLUID = 5_000
 
 

@@ -102,12 +102,37 @@ def test_lane_update_equals_the_pass_over_particles(method, delta_sph, scene_of)
         out.append({k: getattr(sim, k).to_numpy()[: sim.nf].copy() for k in ("v_n", "rho_n", "x_n", "drho",
                                                                                "grad_v_n")})
         out[-1]["stats"] = sim.stats[3:6].copy()
+        # the fluid's bounding box (the walls' dryness test reads it) and the first particle out of the box
+        out[-1]["box"] = np.array([f[None] for f in sim.fluid_lo + sim.fluid_hi])
+        out[-1]["first_out"] = np.array([float(sim.first_out[None])])
     _close(out[1], out[0])
     moved = [o["x_n"] - x0 for o in out]  # the displacement itself, to the round-off of r (f32 ulp)
     assert np.abs(moved[1] - moved[0]).max() <= 1e-4 * np.abs(moved[0]).max()
     assert np.abs(out[0]["drho"]).max() > 1.0 and np.abs(out[0]["grad_v_n"]).max() > 1.0
     if scene_of == "periodic":  # some particles crossed x = L or x = 0 and were wrapped
         assert np.abs(moved[0][:, 0]).max() > 0.5 * sc.box_hi[0]
+
+
+def test_tank_at_rest_with_the_lane_passes():
+    """physics.md 5.1 with the lane passes switched on (the suite's tank tests run below LANES_MIN_FLUID):
+    bottom pressure rho0 g (H - dx/2) within 2 % over 0.1 - 0.2 s, nothing through the walls, for both
+    integrators."""
+    dx, g = 0.008, 9.81
+    for integrator in ("symplectic", "verlet"):
+        sc = scene.tank_at_rest(dx)
+        sim = Simulation(sc, Params(method="sph", integrator=integrator))
+        sim.lanes = True
+        sim.choose_passes()
+        H, L = sc.info["depth"], sc.info["tank_length"]
+        p_bottom = []
+        for k in range(1, 21):
+            sim.advance_to(0.01 * k)
+            s = sim.snapshot()
+            f = s.fluid
+            assert s.x[f, 1].min() > 0 and s.x[f, 0].min() > 0 and s.x[f, 0].max() < L
+            if k > 10:
+                p_bottom.append(s.p[f & (s.x[:, 1] < dx)].mean())
+        assert abs(np.mean(p_bottom) / (1000.0 * g * (H - dx / 2)) - 1) < 0.02, integrator
 
 
 def test_lanes_in_2d_on_the_cpu_from_lanes_min_fluid_on():
