@@ -154,19 +154,32 @@ class NeighbourGrid:
         return b0, b1
 
     @ti.func
+    def min_image_axis(self, d, k: ti.template()):
+        """Minimum image of the separation d along axis k if it is periodic (physics.md 3.8); elementwise, so
+        d may be a lane vector of separations (lanes.py)."""
+        if ti.static(self.periodic[k]):
+            d -= self.L[k] * ti.round(d / self.L[k])
+        return d
+
+    @ti.func
+    def wrap_axis(self, x, k: ti.template()):
+        """Coordinate x along axis k wrapped into [lo, hi) if the axis is periodic (physics.md 3.8); elementwise."""
+        if ti.static(self.periodic[k]):
+            x -= self.L[k] * ti.floor((x - self.lo[k]) / self.L[k])
+        return x
+
+    @ti.func
     def min_image(self, r):
         """Minimum-image separation on periodic axes (physics.md 3.8)."""
         for k in ti.static(range(self.dim)):
-            if ti.static(self.periodic[k]):
-                r[k] -= self.L[k] * ti.round(r[k] / self.L[k])
+            r[k] = self.min_image_axis(r[k], k)
         return r
 
     @ti.func
     def wrap(self, x):
         """Wrap a position into [lo, hi) on periodic axes (physics.md 3.8)."""
         for k in ti.static(range(self.dim)):
-            if ti.static(self.periodic[k]):
-                x[k] -= self.L[k] * ti.floor((x[k] - self.lo[k]) / self.L[k])
+            x[k] = self.wrap_axis(x[k], k)
         return x
 
     # ------------------------------------------------------------ kernels

@@ -93,11 +93,7 @@ class LanePasses:
     @ti.func
     def _lane_wrap(self, x1x, x1y):
         """Lane positions wrapped into [lo, hi) on periodic axes (physics.md 3.8; grid.wrap)."""
-        if ti.static(self.fgrid.periodic[0]):
-            x1x -= self.fgrid.L[0] * ti.floor((x1x - self.fgrid.lo[0]) / self.fgrid.L[0])
-        if ti.static(self.fgrid.periodic[1]):
-            x1y -= self.fgrid.L[1] * ti.floor((x1y - self.fgrid.lo[1]) / self.fgrid.L[1])
-        return x1x, x1y
+        return self.fgrid.wrap_axis(x1x, 0), self.fgrid.wrap_axis(x1y, 1)
 
     @ti.func
     def _lane_store_matrix(self, a0, a1, f: ti.template(), Mxx, Mxy, Myx, Myy):
@@ -120,11 +116,7 @@ class LanePasses:
         """Per lane a and neighbour b of `grid`: r_ab = x_a - x_b (minimum image on periodic axes, physics.md
         3.8), r^2 (kept >= 1e-12 h^2 for the self pair) and kernel.grad_w_factor's q, F and 1/(r^2 + eta^2)."""
         xb = self.x[b]
-        dx, dy = xx - xb[0], xy - xb[1]
-        if ti.static(grid.periodic[0]):
-            dx -= grid.L[0] * ti.round(dx / grid.L[0])
-        if ti.static(grid.periodic[1]):
-            dy -= grid.L[1] * ti.round(dy / grid.L[1])
+        dx, dy = grid.min_image_axis(xx - xb[0], 0), grid.min_image_axis(xy - xb[1], 1)
         r2 = ti.max(dx * dx + dy * dy, ti.static(1e-12 * self.h * self.h))
         q, F, inv_r2e = K.grad_w_factor(r2, ti.static(1.0 / self.h), ti.static(self.w_norm / self.h),
                                         ti.static(ETA2 * self.h * self.h))
@@ -132,7 +124,8 @@ class LanePasses:
 
     def _forces_lanes(self, nu_m, use_sps, div_v, eps_xsph, delta_coeff, one_pass, stats):
         """_forces over lanes (same arguments). Whether the SPS stress is on becomes a compile-time option
-        (a branch on it inside the neighbour loop stops the vectorisation: present's pass ran 2 x slower)."""
+        (a branch on it inside the neighbour loop stops the vectorisation: present's whole step at 40k ran
+        1.8 x slower, docs/benchmarks.md)."""
         self._forces_lanes_k(nu_m, div_v, delta_coeff, one_pass | (WITH_SPS if use_sps else 0), stats)
 
     def _update_lanes(self, dt, eps_xsph, delta_coeff, stats):
