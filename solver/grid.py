@@ -183,13 +183,23 @@ class NeighbourGrid:
         return x
 
     # ------------------------------------------------------------ kernels
+    @ti.func
+    def bin(self, i, x):
+        """cell_of[i] = the linear cell of position x (particle offset + i): build's first phase, which a
+        kernel that computes the positions can do as it writes them (build(..., binned=True))."""
+        self.cell_of[i] = self.linear(self.cell_coord(x))
+
+    def build(self, x, n: int, binned: bool = False):
+        """Bin (unless binned: cell_of holds the cells of x already), count, prefix-sum and scatter particles
+        offset .. offset + n - 1 of x: perm[k] = the (absolute) index of the k-th particle in cell order."""
+        self._build(x, n, binned)
+
     @ti.kernel
-    def build(self, x: ti.template(), n: ti.i32):
-        """Bin, count, prefix-sum and scatter particles offset .. offset + n - 1 of x:
-        perm[k] = the (absolute) index of the k-th particle in cell order."""
+    def _build(self, x: ti.template(), n: ti.i32, binned: ti.template()):
         # cell_count is all zero here: it starts so, and the scatter below counts every cell back down to 0
-        for i in range(n):
-            self.cell_of[i] = self.linear(self.cell_coord(x[self.offset + i]))
+        if ti.static(not binned):
+            for i in range(n):
+                self.bin(i, x[self.offset + i])
         if ti.static(self.serial_scatter):
             # one serial task (a parallel one costs about 0.08 ms to start on this VM): count, scan, scatter
             ti.loop_config(serialize=True)

@@ -227,6 +227,7 @@ class LanePasses:
         self.first_out[None] = self.n
         self._reset_stats((RHO_ERR, CHECKSUM, N_OUT))
         self._reset_box()
+        ti.loop_config(serialize=self.serial_light)
         for i in range(self.nf):  # the kick v^{n+1} = v^n + dt a^n, once per particle
             self.v_n[i] = self.v[i] + dt * self.acc[i]
         for t in range(self.fgrid.n_chunks[None]):
@@ -282,5 +283,6 @@ class LanePasses:
                 a = a0 + l
                 if a < a1:
                     self.m_n[a], self.kind_n[a], self.pid_n[a] = self.m[a], self.kind[a], self.pid[a]
+                    self.fgrid.bin(a, ti.Vector([x1x[l], x1y[l]]))  # its cell for the next sort
             self._lane_checks(a0, a1, x1x, x1y, vx, vy, rho1)
         self._pack_stats((RHO_ERR, CHECKSUM, N_OUT), stats)

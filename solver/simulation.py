@@ -56,6 +56,14 @@ from .terms import ETA2
 # steps: 3.2k level within the noise (-8 to +18 %), 10k +16 to +29 %, 40k -6 to +42 % (docs/benchmarks.md,
 # session 8). Below it a scene also compiles 2 - 2.7 s faster with the passes over particles.
 LANES_MIN_FLUID = 5_000
+# Taichi's CPU backend starts each parallel loop on its thread pool, which costs about 0.1 ms on this VM, on 1
+# thread as on 2 (a serial loop: 0.01 ms). Below SERIAL_LIGHT_MAX_FLUID fluid particles the light loops (per
+# particle, no neighbour sum but the wet walls': the sort's gather, the pre-pass, the Verlet advance, the
+# kick) run serially. Kernel times, 2 threads, parallel -> serial (docs/benchmarks.md, session 9): at 10k
+# gather 0.20 -> 0.13 ms, pre-pass 0.27 -> 0.16, advance 0.29 -> 0.16; at 40k level (0.30 - 0.48 ms both).
+# It depends on the particle count only, not on the threads: a serial loop may round differently from the
+# parallel one (fast math), and runs stay bit-identical on any number of threads.
+SERIAL_LIGHT_MAX_FLUID = 20_000
 
 
 @dataclass
@@ -127,6 +135,8 @@ class Simulation(LanePasses):
         self.lanes = self.lanes_capable and self.nf >= LANES_MIN_FLUID
         self.choose_passes()
         self.n_workers = backend.threads() or (os.cpu_count() or 1) if self.arch == "cpu" else 1
+        # compile-time: whether the light loops run serially (SERIAL_LIGHT_MAX_FLUID; never on a GPU)
+        self.serial_light = self.arch == "cpu" and self.nf < SERIAL_LIGHT_MAX_FLUID
 
         vec, mat = ti.types.vector(d, real), ti.types.matrix(d, d, real)
         N = self.n
@@ -240,7 +250,7 @@ class Simulation(LanePasses):
             self.wall_cells.from_numpy(np.pad(cells, (0, self.wall_cells.shape[0] - len(cells))))
             self.n_wall_cells = len(cells)
         self._init_walls()
-        self._sort(fluid_box=True)
+        self._sort(after_load=True)
         if grad_v is None:
             # grad v of the initial state: one _update with dt = 0 (computes it, moves nothing)
             c = self._coefficients()
@@ -258,12 +268,12 @@ class Simulation(LanePasses):
         for c in range(self.wgrid.n_cells):
             self.wall_wet[c] = 1
 
-    def _sort(self, fluid_box: bool = False):
-        """Fluid particles into cell order; fluid_box: also their bounding box (after a load; a step's
-        _write_next has it already)."""
-        if fluid_box:
+    def _sort(self, after_load: bool = False):
+        """Fluid particles into cell order. after_load: the *_n buffers come from a load, so their bounding
+        box and their cells are computed here (a step's _write_next has both already)."""
+        if after_load:
             self._fluid_box()
-        self.fgrid.build(self.x_n, self.nf)
+        self.fgrid.build(self.x_n, self.nf, binned=not after_load)
         # step n-1 travels only when a Verlet step can read it (symplectic steps reset verlet_steps to 0,
         # and a Verlet step after them is an Euler step)
         with_prev = self.params.integrator == "verlet" or self.verlet_steps > 0
@@ -273,6 +283,7 @@ class Simulation(LanePasses):
     @ti.kernel
     def _gather(self, perm: ti.template(), base: ti.i32, n: ti.i32, with_prev: ti.template(),
                 with_grad: ti.template()):
+        ti.loop_config(serialize=self.serial_light)
         for k in range(n):
             i, j = base + k, perm[k]
             self.x[i] = self.x_n[j]
@@ -316,6 +327,7 @@ class Simulation(LanePasses):
         n_w = ti.static(self.n_workers)
         per_f = ti.static((self.nf + self.n_workers - 1) // self.n_workers if fluid else 0)
         per_w = ti.static((self.n_wall_cells + self.n_workers - 1) // self.n_workers)
+        ti.loop_config(serialize=self.serial_light)
         for t in range((per_f + per_w) * n_w):
             p, r = t // (per_f + per_w), t % (per_f + per_w)
             a, k = p * per_f + r, (r - per_f) * n_w + p
@@ -487,6 +499,7 @@ class Simulation(LanePasses):
         self.first_out[None] = self.n
         self._reset_stats((RHO_ERR, CHECKSUM, N_OUT))
         self._reset_box()
+        ti.loop_config(serialize=self.serial_light)
         for i in range(self.nf):  # the kick v^{n+1} = v^n + dt a^n, once per particle
             self.v_n[i] = self.v[i] + dt * self.acc[i]
         for a in range(self.nf):
@@ -535,6 +548,7 @@ class Simulation(LanePasses):
         self.first_out[None] = self.n
         self._reset_stats((RHO_ERR, CHECKSUM, N_OUT))
         self._reset_box()
+        ti.loop_config(serialize=self.serial_light)
         for a in range(self.nf):
             dt_, eps, wd = dt, eps_xsph, with_delta
             va, acc, D = self.v[a], self.acc[a], self.drho[a]
@@ -556,8 +570,10 @@ class Simulation(LanePasses):
 
     @ti.func
     def _write_next(self, a, x1, va1, rho1):
-        """Step n+1 of particle a into the *_n buffers, with the reductions of the divergence check."""
+        """Step n+1 of particle a into the *_n buffers, with the reductions of the divergence check and its
+        cell for the next sort."""
         self.x_n[a] = x1
+        self.fgrid.bin(a, x1)
         self._next_state(a, x1, va1, rho1)
 
     @ti.func

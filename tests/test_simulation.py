@@ -385,3 +385,51 @@ def test_a_switch_from_present_to_sph_sets_the_eddy_viscosity_back_to_zero():
     sim.set_method("present")
     sim.step()
     assert sim.stats[2] > 0.0
+
+
+@pytest.mark.parametrize("lanes", [False, True])
+@pytest.mark.parametrize("integrator", ["symplectic", "verlet"])
+def test_the_update_bins_the_new_positions_for_the_next_sort(lanes, integrator):
+    """The update pass writes each particle's cell as it writes its position (grid.bin), so the sort skips
+    its own binning: after a step the fluid sits in cell order and every cell table entry holds the cell of
+    the particle's new position, for the symplectic update over particles and over lanes and for the Verlet
+    advance (which serves both)."""
+    import solver.simulation as S
+    # a periodic box in uniform motion: every particle changes cell within the 60 steps
+    sc = scene.periodic_box((24, 24), dx=0.01, velocity=lambda x: np.tile([3.0, 1.0], (len(x), 1)))
+    sim = Simulation(sc, Params(method="xsph", integrator=integrator))
+    sim.lanes = lanes
+    sim.choose_passes()
+    x0 = sim.snapshot().x
+    for _ in range(60):
+        sim.step()
+    assert np.all(np.abs(sim.snapshot().x[:, 0] - x0[:, 0]) > 2 * sim.h)
+    g, nf = sim.fgrid, sim.nf
+    x = sim.x.to_numpy()[:nf]  # gathered into cell order by the last sort
+    c = np.clip(np.floor((x - np.array(g.lo)) / np.array(g.cell_size)).astype(int), 0, np.array(g.n_axis) - 1)
+    lin = c[:, 0] + g.n_axis[0] * c[:, 1]
+    assert np.array_equal(g.cell_of.to_numpy()[:nf][g.perm.to_numpy()[:nf]], lin)
+    assert np.all(np.diff(lin) >= 0)
+    assert np.array_equal(g.cell_start.to_numpy(), np.concatenate([[0], np.cumsum(np.bincount(lin, minlength=g.n_cells))]))
+    assert S.SERIAL_LIGHT_MAX_FLUID > nf  # the light loops of this scene ran serially
+
+
+@pytest.mark.parametrize("integrator", ["symplectic", "verlet"])
+def test_light_loops_serial_or_parallel_give_the_same_run(integrator, monkeypatch):
+    """Below SERIAL_LIGHT_MAX_FLUID fluid particles the gather, the pre-pass, the Verlet advance and the kick run
+    serially (simulation.py): the same run as with parallel loops, to rounding. The compiler may round a
+    serial loop differently (f32 Verlet: the first difference, 5e-10 m in x, comes after about 50 steps;
+    at 0.01 s v differs by 4e-6 of its maximum), so the bound is 1e-4 of the maximum, far below a term
+    left out."""
+    import solver.simulation as S
+    out = []
+    for limit in (S.SERIAL_LIGHT_MAX_FLUID, 0):
+        monkeypatch.setattr(S, "SERIAL_LIGHT_MAX_FLUID", limit)
+        sim = Simulation(scene.dam_break(0.0073), Params(method="present", integrator=integrator))
+        assert sim.serial_light == (limit > 0)
+        sim.advance_to(0.01)
+        out.append(sim.snapshot())
+    assert out[0].step == out[1].step
+    for k in ("x", "v", "rho"):
+        a, b = getattr(out[0], k), getattr(out[1], k)
+        assert np.abs(a - b).max() <= 1e-4 * np.abs(a).max(), k
