@@ -282,7 +282,7 @@ class LanePasses:
             for l in ti.static(range(LANES)):
                 a = a0 + l
                 if a < a1:
-                    self.m_n[a], self.kind_n[a], self.pid_n[a] = self.m[a], self.kind[a], self.pid[a]
+                    self.pid_n[a] = self.pid[a]  # mass and kind: the same for every fluid particle
                     self.fgrid.bin(a, ti.Vector([x1x[l], x1y[l]]))  # its cell for the next sort
             self._lane_checks(a0, a1, x1x, x1y, vx, vy, rho1)
         self._pack_stats((RHO_ERR, CHECKSUM, N_OUT), stats)

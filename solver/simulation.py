@@ -228,7 +228,11 @@ class Simulation(LanePasses):
         """Fluid first (stable order), walls after; walls are sorted into their grid once, fluid every step."""
         N, d = self.n, self.dim
         np_real = np.float64 if self.real == ti.f64 else np.float32
-        kind = np.asarray(kind)
+        kind, m = np.asarray(kind), np.asarray(m)
+        if not np.allclose(m, self.mass, rtol=1e-6, atol=0.0):
+            bad = float(m.flat[np.argmax(np.abs(m - self.mass))])
+            raise ConfigError("state.m", bad, f"rho0 dx^d = {self.mass:.6g} kg for every particle (the lane passes "
+                              "take the mass as a constant, and the sort does not move it)")
         order = np.concatenate([np.flatnonzero(kind == FLUID), np.flatnonzero(kind != FLUID)])
         g = np.zeros((N, d, d)) if grad_v is None else np.asarray(grad_v)
         self.x_n.from_numpy(np.ascontiguousarray(np.asarray(x)[order], dtype=np_real))
@@ -245,7 +249,7 @@ class Simulation(LanePasses):
         self.acc.fill(0.0)
         if self.nw > 0:
             self.wgrid.build(self.x_n, self.nw)
-            self._gather(self.wgrid.perm, self.nf, self.nw, False, True)  # walls: no Verlet state
+            self._gather(self.wgrid.perm, self.nf, self.nw, False, True, True)  # walls: no Verlet state
             cells = np.flatnonzero(np.diff(self.wgrid.cell_start.to_numpy()) > 0).astype(np.int32)
             self.wall_cells.from_numpy(np.pad(cells, (0, self.wall_cells.shape[0] - len(cells))))
             self.n_wall_cells = len(cells)
@@ -278,11 +282,13 @@ class Simulation(LanePasses):
         # and a Verlet step after them is an Euler step)
         with_prev = self.params.integrator == "verlet" or self.verlet_steps > 0
         # grad v travels only when the last pass wrote it (Verlet steps of sph and xsph do not: grad_valid)
-        self._gather(self.fgrid.perm, 0, self.nf, with_prev, self.grad_valid)
+        self._gather(self.fgrid.perm, 0, self.nf, with_prev, self.grad_valid, after_load)
 
     @ti.kernel
     def _gather(self, perm: ti.template(), base: ti.i32, n: ti.i32, with_prev: ti.template(),
-                with_grad: ti.template()):
+                with_grad: ti.template(), with_const: ti.template()):
+        """Particles base .. base + n - 1 from the *_n buffers into cell order. with_const: mass and kind too (a
+        load; every fluid particle has the same, so a step's sort leaves them, and the steps do not write them)."""
         ti.loop_config(serialize=self.serial_light)
         for k in range(n):
             i, j = base + k, perm[k]
@@ -291,8 +297,9 @@ class Simulation(LanePasses):
             self.rho[i] = self.rho_n[j]
             if ti.static(with_grad):
                 self.grad_v[i] = self.grad_v_n[j]
-            self.m[i] = self.m_n[j]
-            self.kind[i] = self.kind_n[j]
+            if ti.static(with_const):
+                self.m[i] = self.m_n[j]
+                self.kind[i] = self.kind_n[j]
             self.pid[i] = self.pid_n[j]
             self.acc_last[i] = self.acc[j]  # acc is in the order of the step that computed it
             if ti.static(with_prev):
@@ -580,7 +587,7 @@ class Simulation(LanePasses):
     def _next_state(self, a, x1, va1, rho1):
         """_write_next but for x_n (the lane passes store it component by component, lanes.py)."""
         self.rho_n[a] = rho1
-        self.m_n[a], self.kind_n[a], self.pid_n[a] = self.m[a], self.kind[a], self.pid[a]
+        self.pid_n[a] = self.pid[a]  # mass and kind: the same for every fluid particle (_gather)
         ti.atomic_max(self.red[RHO_ERR][None], ti.abs(rho1 / self.rho0 - 1.0))
         self.red[CHECKSUM][None] += x1.sum() + va1.sum() + rho1 / self.rho0
         self._grow_box(x1)

@@ -433,3 +433,13 @@ def test_light_loops_serial_or_parallel_give_the_same_run(integrator, monkeypatc
     for k in ("x", "v", "rho"):
         a, b = getattr(out[0], k), getattr(out[1], k)
         assert np.abs(a - b).max() <= 1e-4 * np.abs(a).max(), k
+
+
+def test_a_state_with_another_particle_mass_is_rejected_by_name():
+    """Every particle carries rho0 dx^d: the lane passes take it as a constant and the sort does not move it."""
+    sim = Simulation(scene.tank_at_rest(0.02), Params())
+    st = sim.state()
+    st["m"] = st["m"].copy()
+    st["m"][3] *= 2.0
+    with pytest.raises(ConfigError, match=r"state\.m"):
+        sim.load_state(st)
