@@ -97,3 +97,24 @@ def real():
 def threads():
     """The CPU thread count asked for at init (None: Taichi's default, all cores)."""
     return _state["threads"]
+
+
+def fast_instance_attributes(cls):
+    """Class decorator, applied after @ti.data_oriented: instance attributes are read straight from the
+    instance's __dict__.
+
+    Taichi's data_oriented routes every attribute read through a Python function that looks for kernels to
+    bind (about 0.6 us a read here, 0.02 us for a plain object; a step reads some hundred). Instance attributes
+    hold fields, numbers and already bound kernels, for which that function returns the value unchanged;
+    methods and kernels of the class still take Taichi's path."""
+    taichi_getattr = cls.__getattribute__
+    get_dict = object.__getattribute__
+    missing = object()
+
+    def __getattribute__(self, item):
+        value = get_dict(self, "__dict__").get(item, missing)
+        return taichi_getattr(self, item) if value is missing else value
+
+    cls.__getattribute__ = __getattribute__
+    return cls
+

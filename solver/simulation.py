@@ -88,6 +88,7 @@ class Snapshot:
         return self.kind == FLUID
 
 
+@backend.fast_instance_attributes
 @ti.data_oriented
 class Simulation(LanePasses):
     """WCSPH with the sph / xsph / present methods on one scene.
