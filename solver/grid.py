@@ -89,11 +89,17 @@ class NeighbourGrid:
 
     # ------------------------------------------------------------ functions
     @ti.func
+    def cell_axis(self, xk, k: ti.template()):
+        """Cell coordinate along axis k of the coordinate xk, clamped into the grid; elementwise, so xk may be a
+        lane vector of coordinates (lanes.py)."""
+        ck = ti.cast(ti.floor((xk - self.lo[k]) / self.cell_size[k]), ti.i32)
+        return ti.min(ti.max(ck, 0), self.n_axis[k] - 1)
+
+    @ti.func
     def cell_coord(self, x):
         c = ti.Vector.zero(ti.i32, self.dim)
         for k in ti.static(range(self.dim)):
-            ck = ti.cast(ti.floor((x[k] - self.lo[k]) / self.cell_size[k]), ti.i32)
-            c[k] = ti.min(ti.max(ck, 0), self.n_axis[k] - 1)
+            c[k] = self.cell_axis(x[k], k)
         return c
 
     @ti.func
