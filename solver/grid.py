@@ -3,8 +3,9 @@
 Cells have size 2h / reach (reach = 1: cells of 2h and a 3-cell stencil per axis;
 reach = 2: cells of h and a 5-cell stencil, which scans 25 h^2 instead of 36 h^2
 in 2D and 125 h^3 instead of 216 h^3 in 3D for the same neighbours).
-Particles are binned into cells, counted, prefix-summed and scattered so that
-the particles of cell c sit at [start[c], start[c+1]). Linear cell index runs
+Particles are binned into cells (by the build, or by the kernel that wrote their
+positions: bin), counted, prefix-summed and scattered so that the particles of
+cell c sit at [start[c], start[c+1]). Linear cell index runs
 x-fastest, so the cells of one stencil row are one contiguous range: a 2D search
 scans 2 reach + 1 ranges, 3D (2 reach + 1)^2. On a periodic x axis a row that
 crosses the periodic face splits in two, so each row is two segments there, the

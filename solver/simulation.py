@@ -586,7 +586,7 @@ class Simulation(LanePasses):
 
     @ti.func
     def _next_state(self, a, x1, va1, rho1):
-        """_write_next but for x_n (the lane passes store it component by component, lanes.py)."""
+        """The rest of _write_next: density, id and the reductions of the divergence check."""
         self.rho_n[a] = rho1
         self.pid_n[a] = self.pid[a]  # mass and kind: the same for every fluid particle (_gather)
         ti.atomic_max(self.red[RHO_ERR][None], ti.abs(rho1 / self.rho0 - 1.0))
