@@ -224,9 +224,7 @@ class LanePasses:
         r^{n+1} (physics.md 3.3, 3.5, 3.7, 4.2)."""
         m_b = ti.static(self.mass)  # compile-time constant: every particle carries rho0 dx^d (scene.py)
         rho_h_grad = ti.static(self.rho_h_grad)
-        self.first_out[None] = self.n
-        self._reset_stats((RHO_ERR, CHECKSUM, N_OUT))
-        self._reset_box()
+        self._reset_next_checks()
         ti.loop_config(serialize=self.serial_light)
         for i in range(self.nf):  # the kick v^{n+1} = v^n + dt a^n, once per particle
             self.v_n[i] = self.v[i] + dt * self.acc[i]

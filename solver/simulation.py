@@ -504,9 +504,7 @@ class Simulation(LanePasses):
         tiny2 = ti.static(1e-12 * self.h * self.h)
         inv_h = ti.static(1.0 / self.h)
         c_over_h = ti.static(self.w_norm / self.h)
-        self.first_out[None] = self.n
-        self._reset_stats((RHO_ERR, CHECKSUM, N_OUT))
-        self._reset_box()
+        self._reset_next_checks()
         ti.loop_config(serialize=self.serial_light)
         for i in range(self.nf):  # the kick v^{n+1} = v^n + dt a^n, once per particle
             self.v_n[i] = self.v[i] + dt * self.acc[i]
@@ -553,9 +551,7 @@ class Simulation(LanePasses):
                         stats: ti.types.ndarray()):
         """The one-pass Verlet scheme (physics.md 3.7; integrator.py): per particle, no neighbour loop.
         The delta-SPH diffusion enters lagged (integrator.py): rho_prev of the next step is rho^n + 2 dt D_diff^n."""
-        self.first_out[None] = self.n
-        self._reset_stats((RHO_ERR, CHECKSUM, N_OUT))
-        self._reset_box()
+        self._reset_next_checks()
         ti.loop_config(serialize=self.serial_light)
         for a in range(self.nf):
             dt_, eps, wd = dt, eps_xsph, with_delta
@@ -575,6 +571,13 @@ class Simulation(LanePasses):
             self.v_prev_n[a], self.rho_prev_n[a] = va, self.rho[a] + 2.0 * dt_ * D_diff
             self._write_next(a, x1, va1, rho1)
         self._pack_stats((RHO_ERR, CHECKSUM, N_OUT), stats)
+
+    @ti.func
+    def _reset_next_checks(self):
+        """Before a pass that writes step n+1: the reductions of the divergence check and the fluid box reset."""
+        self.first_out[None] = self.n
+        self._reset_stats((RHO_ERR, CHECKSUM, N_OUT))
+        self._reset_box()
 
     @ti.func
     def _write_next(self, a, x1, va1, rho1):
