@@ -97,6 +97,12 @@ class NeighbourGrid:
         return ti.min(ti.max(ck, 0), self.n_axis[k] - 1)
 
     @ti.func
+    def linear_2d(self, xx, xy):
+        """Linear cell index (as linear) of 2D coordinates xx, xy; elementwise, so they may be lane vectors."""
+        ti.static_assert(self.dim == 2)
+        return self.cell_axis(xx, 0) + self.n_axis[0] * self.cell_axis(xy, 1)
+
+    @ti.func
     def cell_coord(self, x):
         c = ti.Vector.zero(ti.i32, self.dim)
         for k in ti.static(range(self.dim)):

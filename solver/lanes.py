@@ -282,7 +282,6 @@ class LanePasses:
                 if a < a1:
                     self.pid_n[a] = self.pid[a]  # mass and kind: the same for every fluid particle
             # the new positions' cells for the next sort (grid.bin), computed on the lane vectors
-            self._lane_store(a0, a1, self.fgrid.cell_of,
-                             self.fgrid.cell_axis(x1x, 0) + self.fgrid.n_axis[0] * self.fgrid.cell_axis(x1y, 1))
+            self._lane_store(a0, a1, self.fgrid.cell_of, self.fgrid.linear_2d(x1x, x1y))
             self._lane_checks(a0, a1, x1x, x1y, vx, vy, rho1)
         self._pack_stats((RHO_ERR, CHECKSUM, N_OUT), stats)
