@@ -2,7 +2,10 @@
 
 Cells have size 2h / reach (reach = 1: cells of 2h and a 3-cell stencil per axis;
 reach = 2: cells of h and a 5-cell stencil, which scans 25 h^2 instead of 36 h^2
-in 2D and 125 h^3 instead of 216 h^3 in 3D for the same neighbours).
+in 2D and 125 h^3 instead of 216 h^3 in 3D for the same neighbours). Along x the
+cells may be split x_split times finer (2h / (reach x_split), a stencil row of
+2 reach x_split + 1 cells): the lane passes then pack the particles of up to
+x_split consecutive cells of a row into one chunk (lanes.py).
 Particles are binned into cells (by the build, or by the kernel that wrote their
 positions: bin), counted, prefix-summed and scattered so that the particles of
 cell c sit at [start[c], start[c+1]). Linear cell index runs
@@ -34,33 +37,39 @@ SCAN_BLOCK = 4096  # cells per block of the two-level prefix sum
 @ti.data_oriented
 class NeighbourGrid:
     def __init__(self, dim: int, lo, hi, periodic, h: float, capacity: int, offset: int = 0,
-                 serial_scatter: bool = True, reach: int = 1, lanes: int = 0):
+                 serial_scatter: bool = True, reach: int = 1, lanes: int = 0, x_split: int = 1):
         self.dim = dim
         self.lo = tuple(float(v) for v in lo)
         self.L = tuple(float(b - a) for a, b in zip(lo, hi))
         self.periodic = tuple(bool(p) for p in periodic)
         self.support = 2.0 * h
         self.reach = reach
-        self.width = 2 * reach + 1  # stencil cells per axis
+        self.width = 2 * reach + 1  # stencil cells per axis (x: 2 reach_x + 1)
+        if x_split < 1:
+            raise ValueError(f"x_split = {x_split}: a whole number >= 1")
+        self.x_split = x_split
+        self.reach_x = reach * x_split  # stencil cells on each side along x
         cell = self.support / reach
         n, size = [], []
         for k in range(dim):
+            split = x_split if k == 0 else 1  # x: each cell of 2h / reach in x_split parts
             if self.periodic[k]:
                 nk = int(math.floor(self.L[k] / cell + 1e-9))
                 if nk < self.width:
                     raise ConfigError(f"scene.periodic[{k}]", self.L[k],
                                       f"a periodic length of at least 3 x 2h = {3 * self.support:.4g} m")
-                n.append(nk)
-                size.append(self.L[k] / nk)
+                n.append(nk * split)
+                size.append(self.L[k] / (nk * split))
             else:
-                n.append(max(1, int(math.ceil(self.L[k] / cell - 1e-9))))
-                size.append(cell)
+                n.append(max(1, int(math.ceil(self.L[k] / cell - 1e-9))) * split)
+                size.append(cell / split)
         self.n_axis = tuple(n)
         self.cell_size = tuple(size)
         self.n_cells = int(math.prod(n))
         if self.n_cells > MAX_CELLS:
             raise ConfigError("scene.box", f"{self.n_cells} cells",
-                              f"a domain of at most {MAX_CELLS} cells of size 2h (shrink the box or raise dx)")
+                              f"a domain of at most {MAX_CELLS} cells of 2h / {reach} (along x 2h / {reach * x_split}): "
+                              "shrink the box or raise dx")
         self.capacity = max(capacity, 1)
         self.offset = offset  # index of this grid's first particle in the particle arrays
         self.serial_scatter = serial_scatter
@@ -76,9 +85,10 @@ class NeighbourGrid:
         self.last_range = ti.field(ti.i32, 3)  # first and last occupied cell and n at the last serial build
         self.last_range.fill(-1)
         self.perm = ti.field(ti.i32, self.capacity)
-        # lanes > 0 (serial scatter only): the build also lists the cells' particles in chunks of at most
-        # `lanes` (a cell's first `lanes`, its next ones, ...): [chunk_a0, chunk_a1) in cell chunk_cell; at most
-        # one chunk a particle, so `capacity` chunks always suffice (solver/lanes.py)
+        # lanes > 0 (serial scatter only): the build also lists the particles in chunks of at most `lanes`,
+        # [chunk_a0, chunk_a1), in cells chunk_cell .. chunk_cell + chunk_span of one row (span < x_split): a
+        # chunk takes the next non-empty cell while that fits; a cell of more than `lanes` gives full chunks
+        # first. At most one chunk a particle, so `capacity` chunks always suffice (solver/lanes.py)
         if lanes and not serial_scatter:
             raise ValueError("chunks of lanes come from the serial scatter")
         self.lanes = lanes
@@ -86,6 +96,7 @@ class NeighbourGrid:
             self.chunk_a0 = ti.field(ti.i32, self.capacity)
             self.chunk_a1 = ti.field(ti.i32, self.capacity)
             self.chunk_cell = ti.field(ti.i32, self.capacity)
+            self.chunk_span = ti.field(ti.i32, self.capacity)
             self.n_chunks = ti.field(ti.i32, ())
 
     # ------------------------------------------------------------ functions
@@ -129,6 +140,13 @@ class NeighbourGrid:
     @ti.func
     def segment_cells(self, c, s):
         """Linear cell range [l0, l1] of stencil segment s around cell c; ok is False outside the domain."""
+        return self.segment_span_cells(c, 0, s)
+
+    @ti.func
+    def segment_span_cells(self, c, span, s):
+        """Linear cell range [l0, l1] of stencil segment s around the cells c .. c + span (along x) of one row
+        (a chunk of lanes); ok is False outside the domain. On a periodic x axis segment s = 2 r + 1 is row
+        r's part across the periodic face: the cells of the row's stencil that its first part leaves out."""
         cc = c
         ok = True
         rest = s // self.row_parts
@@ -141,15 +159,16 @@ class NeighbourGrid:
                 ok = ok and 0 <= ck < self.n_axis[k]
             cc[k] = ck
         nx = self.n_axis[0]
-        x0, x1 = ti.max(c[0] - self.reach, 0), ti.min(c[0] + self.reach, nx - 1)
+        lo, hi = c[0] - self.reach_x, c[0] + span + self.reach_x
+        x0, x1 = ti.max(lo, 0), ti.min(hi, nx - 1)
         if ti.static(self.periodic[0]):
-            if s % 2 == 1:  # the wrapped part (nx >= width, so it never overlaps the first)
-                lo, hi = c[0] - self.reach, c[0] + self.reach
+            if s % 2 == 1:  # the wrapped part, clipped so that it never overlaps the first
+                first0, first1 = x0, x1
                 x0, x1 = 1, 0
                 if lo < 0:
-                    x0, x1 = nx + lo, nx - 1
+                    x0, x1 = ti.max(nx + lo, first1 + 1), nx - 1
                 elif hi > nx - 1:
-                    x0, x1 = 0, hi - nx
+                    x0, x1 = 0, ti.min(hi - nx, first0 - 1)
                 ok = ok and x0 <= x1
         cc[0] = x0
         l0 = self.linear(cc)
@@ -160,7 +179,12 @@ class NeighbourGrid:
     @ti.func
     def segment(self, c, s):
         """Particle index range [b0, b1) of neighbour segment s of cell c."""
-        ok, l0, l1 = self.segment_cells(c, s)
+        return self.segment_span(c, 0, s)
+
+    @ti.func
+    def segment_span(self, c, span, s):
+        """Particle index range [b0, b1) of neighbour segment s of the cells c .. c + span along x."""
+        ok, l0, l1 = self.segment_span_cells(c, span, s)
         b0, b1 = 0, 0
         if ok:
             b0, b1 = self.cell_start[l0] + self.offset, self.cell_start[l1 + 1] + self.offset
@@ -228,20 +252,34 @@ class NeighbourGrid:
                 if n != self.last_range[2]:
                     s0, s1 = 0, self.n_cells - 1
                 self.last_range[0], self.last_range[1], self.last_range[2] = lo, hi, n
-                run, n_ch = 0, 0
-                for c in range(s0, s1 + 1):
-                    self.cell_start[c] = run
-                    if ti.static(self.lanes):
+                run = 0
+                # the open chunk (the last listed): its index, first particle, first cell, span and count
+                o, o_k0, o_c, o_span, o_n = -1, 0, 0, 0, self.lanes
+                nx = ti.static(self.n_axis[0])
+                for r in range(s0 // nx, s1 // nx + 1):  # rows along x
+                    o_n = self.lanes  # a chunk stays in its row
+                    for c in range(ti.max(s0, r * nx), ti.min(s1, r * nx + nx - 1) + 1):
+                        self.cell_start[c] = run
                         n_c = self.cell_count[c]
-                        for k in range((n_c + self.lanes - 1) // self.lanes):
-                            self.chunk_a0[n_ch] = self.offset + run + k * self.lanes
-                            self.chunk_a1[n_ch] = self.offset + run + ti.min((k + 1) * self.lanes, n_c)
-                            self.chunk_cell[n_ch] = c
-                            n_ch += 1
-                    run += self.cell_count[c]
+                        if ti.static(self.lanes):
+                            if n_c > 0:
+                                k = run
+                                while n_c > self.lanes:  # a cell of more than `lanes`: full chunks first (rare)
+                                    o, o_k0, o_c, o_span, o_n = o + 1, k, c, 0, self.lanes
+                                    self._set_chunk(o, k, k + self.lanes, c, 0)
+                                    k, n_c = k + self.lanes, n_c - self.lanes
+                                # branch-free: the cell joins the open chunk, or opens the next one
+                                joins = (o_n + n_c <= self.lanes) & (c - o_c < self.x_split)
+                                o = ti.select(joins, o, o + 1)
+                                o_k0 = ti.select(joins, o_k0, k)
+                                o_span = ti.select(joins, c - o_c, 0)
+                                o_c = ti.select(joins, o_c, c)
+                                o_n = ti.select(joins, o_n + n_c, n_c)
+                                self._set_chunk(o, o_k0, k + n_c, o_c, o_span)
+                        run += self.cell_count[c]
                 self.cell_start[self.n_cells] = n
                 if ti.static(self.lanes):
-                    self.n_chunks[None] = n_ch
+                    self.n_chunks[None] = o + 1
                 for k in range(n):  # backwards, counting each cell down to 0: a cell keeps index order (stable)
                     i = n - 1 - k
                     c = self.cell_of[i]
@@ -272,11 +310,19 @@ class NeighbourGrid:
                 self.perm[self.cell_start[c] + ti.atomic_sub(self.cell_count[c], 1) - 1] = self.offset + i
 
     @ti.func
-    def has_particles_near(self, c) -> bool:
-        """Whether any cell of the stencil around c holds a particle of this grid (2 reads a segment)."""
+    def _set_chunk(self, t, k0, k1, c, span):
+        self.chunk_a0[t] = self.offset + k0
+        self.chunk_a1[t] = self.offset + k1
+        self.chunk_cell[t] = c
+        self.chunk_span[t] = span
+
+    @ti.func
+    def has_particles_near(self, c, span) -> bool:
+        """Whether any cell of the stencil around the cells c .. c + span (along x) holds a particle of this grid
+        (2 reads a segment)."""
         total = 0
         for s in range(self.n_segments):
-            ok, l0, l1 = self.segment_cells(c, s)
+            ok, l0, l1 = self.segment_span_cells(c, span, s)
             if ok:
                 total += self.cell_start[l1 + 1] - self.cell_start[l0]
         return total > 0

@@ -1,8 +1,9 @@
 """The 2D pair passes on the CPU over lanes of particles: the force pass and the symplectic update pass.
 
-A task takes a chunk of at most LANES fluid particles of one cell (the grid lists them at each build) and
-holds each per-particle quantity of its particles a as a lane vector, one element a particle. For every
-neighbour b of the cell's stencil it evaluates the pair terms of all its lanes at once, with b's values
+A task takes a chunk of at most LANES fluid particles from up to x_split consecutive cells of one row (the
+fluid grid's cells are 2h / x_split wide along x; the grid lists the chunks at each build) and holds each
+per-particle quantity of its particles a as a lane vector, one element a particle. For every neighbour b of
+the chunk's stencil (its cells, 2h to each side) it evaluates the pair terms of all its lanes at once, with b's values
 broadcast: every operation is elementwise over the lanes, and LLVM packs them into SIMD instructions
 (AVX2: 8 floats). The sums of a stay in registers; nothing is written inside the neighbour loop, which is
 what lets the compiler vectorise it (a store to a field there makes it reload every field's address each
@@ -14,7 +15,8 @@ The terms and their order follow Simulation._forces and Simulation._update (the 
 that serve 3D and the GPU); tests/test_lanes.py checks both passes against them. Each particle's sums
 come in a fixed order, so runs are bit-identical on any number of threads.
 Measured at 40k fluid particles, sph, 1 thread (force kernel only, docs/benchmarks.md, session 8):
-pass over particles 10.1 ms, pair-once pass of session 7 7.8 ms, lanes 5.4 ms.
+pass over particles 10.1 ms, pair-once pass of session 7 7.8 ms, lanes 5.4 ms. Chunks of split cells
+(session 10): 9.6 -> 8.4 neighbour loops a particle, the force kernel 11 % faster.
 """
 import taichi as ti
 
@@ -112,6 +114,17 @@ class LanePasses:
                 f[a0 + l][1, 1] = Myy[l]
 
     @ti.func
+    def _chunk_cells(self, gi: ti.template(), cc, span):
+        """The cells c .. c + span (along x) of grid gi that hold a chunk in fluid cells cc .. cc + span: the
+        fluid grid's own; the wall grid's cells are x_split fluid cells wide (the same edges, Simulation)."""
+        gc, gspan = cc, span
+        if ti.static(gi == 1 and self.fgrid.x_split > 1):
+            k = ti.static(self.fgrid.x_split)
+            gc = ti.Vector([cc[0] // k, cc[1]])
+            gspan = (cc[0] + span) // k - cc[0] // k
+        return gc, gspan
+
+    @ti.func
     def _lane_pair(self, grid: ti.template(), xx, xy, b):
         """Per lane a and neighbour b of `grid`: r_ab = x_a - x_b (minimum image on periodic axes, physics.md
         3.8), r^2 (kept >= 1e-12 h^2 for the self pair) and kernel.grad_w_factor's q, F and 1/(r^2 + eta^2)."""
@@ -146,7 +159,7 @@ class LanePasses:
         for t in range(self.fgrid.n_chunks[None]):
             nu, dv, dc = nu_m, div_v, delta_coeff  # loop-local copies (see Simulation._forces)
             a0, a1 = self.fgrid.chunk_a0[t], self.fgrid.chunk_a1[t]
-            cc = self.fgrid.coord_of(self.fgrid.chunk_cell[t])
+            cc, span = self.fgrid.coord_of(self.fgrid.chunk_cell[t]), self.fgrid.chunk_span[t]
             xx, xy = self._lane_load_vec(a0, a1, self.x)
             vx, vy = self._lane_load_vec(a0, a1, self.v)
             rho_a = self._lane_load(a0, a1, self.rho)
@@ -161,8 +174,9 @@ class LanePasses:
             Gxx, Gxy, Gyx, Gyy = rho_a * 0.0, rho_a * 0.0, rho_a * 0.0, rho_a * 0.0
             xsx, xsy = rho_a * 0.0, rho_a * 0.0
             for gi, grid in ti.static(self.grids):  # 0: fluid neighbours, 1: wall neighbours
+                gc, gspan = self._chunk_cells(gi, cc, span)
                 for s in range(grid.n_segments):
-                    b0, b1 = grid.segment(cc, s)
+                    b0, b1 = grid.segment_span(gc, gspan, s)
                     for b in range(b0, b1):
                         dx, dy, r2, q, F, inv_r2e = self._lane_pair(grid, xx, xy, b)
                         gx, gy = F * dx, F * dy  # grad_a W_ab = F r_ab
@@ -231,7 +245,7 @@ class LanePasses:
         for t in range(self.fgrid.n_chunks[None]):
             dt_, eps, dc = dt, eps_xsph, delta_coeff  # loop-local copies (see Simulation._forces)
             a0, a1 = self.fgrid.chunk_a0[t], self.fgrid.chunk_a1[t]
-            cc = self.fgrid.coord_of(self.fgrid.chunk_cell[t])
+            cc, span = self.fgrid.coord_of(self.fgrid.chunk_cell[t]), self.fgrid.chunk_span[t]
             xx, xy = self._lane_load_vec(a0, a1, self.x)
             vx, vy = self._lane_load_vec(a0, a1, self.v_n)  # v^{n+1}
             rho_a = self._lane_load(a0, a1, self.rho)
@@ -239,8 +253,9 @@ class LanePasses:
             Gxx, Gxy, Gyx, Gyy = rho_a * 0.0, rho_a * 0.0, rho_a * 0.0, rho_a * 0.0
             xsx, xsy = rho_a * 0.0, rho_a * 0.0
             for gi, grid in ti.static(self.grids):  # 0: fluid neighbours, 1: wall neighbours
+                gc, gspan = self._chunk_cells(gi, cc, span)
                 for s in range(grid.n_segments):
-                    b0, b1 = grid.segment(cc, s)
+                    b0, b1 = grid.segment_span(gc, gspan, s)
                     for b in range(b0, b1):
                         dx, dy, r2, q, F, inv_r2e = self._lane_pair(grid, xx, xy, b)
                         gx, gy = F * dx, F * dy  # grad_a W_ab = F r_ab

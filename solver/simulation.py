@@ -56,6 +56,11 @@ from .terms import ETA2
 # steps: 3.2k level within the noise (-8 to +18 %), 10k +16 to +29 %, 40k -6 to +42 % (docs/benchmarks.md,
 # session 8). Below it a scene also compiles 2 - 2.7 s faster with the passes over particles.
 LANES_MIN_FLUID = 5_000
+# where the lanes may run (2D, CPU) the fluid grid's cells are 2h / LANE_X_SPLIT wide along x: a chunk of
+# lanes packs the particles of up to this many cells of a row, and scans a stencil row of its own width + 4h,
+# not 6h (measured at 40k, sph, 1 thread, docs/benchmarks.md session 10: 1 -> 4 takes the force pass from
+# 5.80 to 5.16 ms and the build from 0.23 to 0.38 ms)
+LANE_X_SPLIT = 4
 # Taichi's CPU backend starts each parallel loop on its thread pool, which costs about 0.1 ms on this VM, on 1
 # thread as on 2 (a serial loop: 0.01 ms). Below SERIAL_LIGHT_MAX_FLUID fluid particles the light loops (per
 # particle, no neighbour sum but the wet walls': the sort's gather, the pre-pass, the Verlet advance, the
@@ -129,8 +134,12 @@ class Simulation(LanePasses):
         # 2D on the CPU the pair passes can run over lanes of particles (solver/lanes.py); the grid lists the chunks
         self.lanes_capable = d == 2 and self.arch == "cpu" and grid_reach == 1
         self.fgrid = NeighbourGrid(*grid_args, self.nf, offset=0, serial_scatter=(self.arch == "cpu"),
-                                   reach=grid_reach, lanes=LANES if self.lanes_capable else 0)
+                                   reach=grid_reach, lanes=LANES if self.lanes_capable else 0,
+                                   x_split=LANE_X_SPLIT if self.lanes_capable else 1)
         self.wgrid = NeighbourGrid(*grid_args, self.nw, offset=self.nf, serial_scatter=True, reach=grid_reach)
+        # the lanes map a chunk's fluid cells onto wall cells by cell index: the same edges, x_split to one
+        assert (self.fgrid.n_axis[0] == self.fgrid.x_split * self.wgrid.n_axis[0]
+                and self.fgrid.n_axis[1:] == self.wgrid.n_axis[1:])
         self.grids = ((0, self.fgrid), (1, self.wgrid))  # iterated with ti.static in the pair loops
         # ... and do from LANES_MIN_FLUID fluid particles on
         self.lanes = self.lanes_capable and self.nf >= LANES_MIN_FLUID
@@ -354,8 +363,12 @@ class Simulation(LanePasses):
         c = self.wall_cells[k]
         w0, w1 = self.wgrid.cell_start[c] + self.nf, self.wgrid.cell_start[c + 1] + self.nf
         wet = 0
-        if self._near_fluid_box(self.wgrid.coord_of(c)):
-            wet = 1 if self.fgrid.has_particles_near(self.fgrid.cell_coord(self.x[w0])) else 0
+        wc = self.wgrid.coord_of(c)
+        if self._near_fluid_box(wc):
+            # the fluid cells of wall cell wc: x_split of them along x, the same edges (see __init__)
+            fc = wc
+            fc[0] = wc[0] * ti.static(self.fgrid.x_split)
+            wet = 1 if self.fgrid.has_particles_near(fc, ti.static(self.fgrid.x_split - 1)) else 0
         # most walls of a tall tank stay dry: their state is written when they dry out, then left alone
         if wet == 1 or self.wall_wet[c] == 1:
             for a in range(w0, w1):
@@ -446,8 +459,8 @@ class Simulation(LanePasses):
             D, D_diff = 0.0, 0.0
             G = ti.Matrix.zero(float, self.dim, self.dim)
             xs = ti.Vector.zero(float, self.dim)
-            ca = self.fgrid.cell_coord(xa)
             for gi, grid in ti.static(self.grids):  # 0: fluid neighbours, 1: wall neighbours
+                ca = grid.cell_coord(xa)  # the grids' cells differ along x where the fluid's are split
                 for s in range(grid.n_segments):
                     b0, b1 = grid.segment(ca, s)
                     for b in range(b0, b1):
@@ -515,8 +528,8 @@ class Simulation(LanePasses):
             D = 0.0
             G = ti.Matrix.zero(float, self.dim, self.dim)
             xs = ti.Vector.zero(float, self.dim)
-            ca = self.fgrid.cell_coord(xa)
             for gi, grid in ti.static(self.grids):  # 0: fluid neighbours, 1: wall neighbours
+                ca = grid.cell_coord(xa)  # the grids' cells differ along x where the fluid's are split
                 for s in range(grid.n_segments):
                     b0, b1 = grid.segment(ca, s)
                     for b in range(b0, b1):
@@ -807,9 +820,9 @@ class Simulation(LanePasses):
     def _collect(self, nb: ti.template(), cnt: ti.template(), cap: ti.i32):
         support2 = ti.static((K.SUPPORT * self.h) ** 2)
         for a in range(self.n):
-            ca = self.fgrid.cell_coord(self.x[a])
             k = 0
             for gi, grid in ti.static(self.grids):
+                ca = grid.cell_coord(self.x[a])
                 for s in range(grid.n_segments):
                     b0, b1 = grid.segment(ca, s)
                     for b in range(b0, b1):

@@ -50,7 +50,7 @@ def test_neighbours_on_a_short_periodic_x_axis_equal_brute_force(dim, reach):
     sc = Scene(name="short", dim=dim, dx=sc.dx, h=sc.h, x=x, v=np.zeros_like(x), rho=sc.rho, kind=sc.kind,
                box_lo=sc.box_lo, box_hi=tuple(L), periodic=sc.periodic, body_force=sc.body_force, c0=sc.c0)
     sim = Simulation(sc, Params(method="sph"), grid_reach=reach)
-    assert sim.fgrid.n_axis[0] == 3 * reach
+    assert sim.fgrid.n_axis[0] == 3 * reach * sim.fgrid.x_split
     got = sim.neighbour_lists()
     ref = _brute(sim.snapshot().x.astype(np.float64), L, sc.periodic, 2 * sc.h)
     assert all(np.array_equal(a, b) for a, b in zip(got, ref))
@@ -134,3 +134,46 @@ def test_the_build_lists_each_cells_particles_in_chunks_of_lanes():
         assert k == sum(-(-c // L) for c in np.diff(start) if c)
         if y1 < 0.1:
             assert (a1 - a0).max() == L and np.diff(start).max() > L  # cells with more than one chunk
+
+
+def test_chunks_of_split_cells_pack_consecutive_cells_of_a_row():
+    """x_split = 4 (cells 2h / 4 wide along x, as the lane passes use them): each chunk holds the whole
+    particles of cells chunk_cell .. chunk_cell + span of one row (span < 4), at most 8, or a full part of a
+    cell of more than 8; the chunks cover every particle once; and the packing is greedy: a chunk ends only
+    where the next non-empty cell would overflow it, lies 4 or more cells from its first, or in another row."""
+    import taichi as ti
+    from solver.grid import NeighbourGrid
+    n, L, split = 500, 8, 4
+    g = NeighbourGrid(2, (0.0, 0.0), (0.2, 0.3), (False, False), 0.01, n, serial_scatter=True, lanes=L,
+                      x_split=split)
+    assert g.n_axis == (40, 15) and g.cell_size[0] == pytest.approx(0.005)
+    x = ti.Vector.field(2, ti.f32, n)
+    rng = np.random.default_rng(11)
+    for y1 in (0.05, 0.3):  # dense (about 3 a cell, some above 8), sparse
+        pts = np.stack([rng.uniform(0, 0.2, n), rng.uniform(0, y1, n)], -1).astype(np.float32)
+        if y1 < 0.1:
+            pts[:20] = (0.1012, 0.0213)  # one cell of 20
+        x.from_numpy(pts)
+        g.build(x, n)
+        start = g.cell_start.to_numpy()
+        k = int(g.n_chunks[None])
+        a0, a1, cell, span = (f.to_numpy()[:k] for f in (g.chunk_a0, g.chunk_a1, g.chunk_cell, g.chunk_span))
+        assert np.array_equal(np.concatenate([np.arange(p, q) for p, q in zip(a0, a1)]), np.arange(n))
+        assert np.all((a1 > a0) & (a1 - a0 <= L)) and np.all((span >= 0) & (span < split))
+        last = cell + span
+        assert np.all(last // 40 == cell // 40)  # one row
+        # whole cells, but in a cell of more than 8: full chunks of it, then its rest opens a chunk
+        big = np.diff(start)[cell] > L
+        assert np.all((a0 == start[cell]) | big)
+        full_part = big & (a1 - a0 == L) & (span == 0)
+        assert np.all((a1 == start[last + 1]) | full_part)
+        big = full_part
+        assert np.all(np.diff(start)[cell] > 0) and np.all(np.diff(start)[last] > 0)  # from and to occupied cells
+        nxt = np.searchsorted(np.flatnonzero(np.diff(start)), last, side="right")
+        occupied = np.flatnonzero(np.diff(start))
+        for t in np.flatnonzero(~big & (nxt < len(occupied))):  # greedy: why did chunk t end?
+            c2 = occupied[nxt[t]]
+            n2 = start[c2 + 1] - start[c2]
+            assert (a1[t] - a0[t] + n2 > L) or (c2 - cell[t] >= split) or (c2 // 40 != cell[t] // 40)
+        if y1 < 0.1:
+            assert (span > 0).sum() > 20 and big.sum() >= 2  # chunks that span cells; the cell of 20 splits

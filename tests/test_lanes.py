@@ -22,10 +22,10 @@ def jittered_column(seed):
     return sc
 
 
-def periodic_shear(drift=0.0):
+def periodic_shear(drift=0.0, nx=24):
     """u = drift + 2 y plus noise on a jittered lattice, periodic in x, no-slip bed below, free surface above."""
     rng = np.random.default_rng(9)
-    dx, nx, ny = 0.01, 24, 16
+    dx, ny = 0.01, 16
     x = lattice((0.0, 0.0), (nx, ny), dx) + 0.1 * dx * rng.uniform(-1, 1, (nx * ny, 2))
     v = np.stack([drift + 2.0 * x[:, 1], 0.05 * rng.standard_normal(len(x))], -1)
     bed = lattice((0.0, -3 * dx), (nx, 3), dx)
@@ -81,6 +81,18 @@ def test_lane_forces_on_a_periodic_axis(integrator):
     x = sim.x.to_numpy()[: sim.nf, 0]
     edge = (x < 2.6 * sim.h) | (x > x.max() - 2.6 * sim.h)  # particles whose neighbours lie across the face
     assert edge.sum() > 50 and np.abs(ref["acc"][edge]).max() > 1.0
+
+
+def test_lane_forces_on_a_periodic_axis_three_cells_long():
+    """x periodic and 3 cells of 2h long (12 fluid cells, 3 wall cells): every chunk's stencil row crosses the
+    periodic face, and a chunk over two wall cells spans 4 of the 3 (grid.segment_span_cells clips the
+    wrapped part so that no neighbour counts twice)."""
+    sim = Simulation(periodic_shear(nx=8), Params(method="present", integrator="verlet", cs=0.2))
+    assert sim.fgrid.n_axis[0] == 12 and sim.wgrid.n_axis[0] == 3
+    sim.step()
+    ref, got = _force_sums(sim, sim._forces), _force_sums(sim, sim._forces_lanes)
+    _close(got, ref)
+    assert np.abs(ref["acc"]).max() > 1.0 and np.abs(ref["grad_v_n"]).max() > 1.0
 
 
 @pytest.mark.parametrize("method,delta_sph,scene_of", [("sph", 0.0, "column"), ("present", 0.1, "column"),
