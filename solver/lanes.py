@@ -8,8 +8,16 @@ broadcast: every operation is elementwise over the lanes, and LLVM packs them in
 (AVX2: 8 floats). The sums of a stay in registers; nothing is written inside the neighbour loop, which is
 what lets the compiler vectorise it (a store to a field there makes it reload every field's address each
 pair). There is no support test: W and grad W vanish beyond 2h (kernel.py: max(2 - q, 0)), and r^2 is
-kept away from 0 so that the pair of a particle with itself gives 0 (r_ab = 0 in every term). Lanes past
-the end of a chunk repeat its last particle and are not written back.
+kept away from 0 so that the pair of a particle with itself gives 0 (r_ab = 0 in every term). A chunk's
+lanes are the LANES particles from its first: those past its end belong to the next chunk (or to the
+fields' padding, Simulation), are evaluated alongside, never written back, and left out of every reduction.
+
+Two things keep the lanes in whole SIMD vectors, and each was worth 15 - 20 % of the force kernel (sph, 40k,
+1 thread, docs/benchmarks.md session 10): the lane loads read LANES consecutive elements (no clamp at the
+chunk's end), and x, v and v_n are structs of arrays. The chunk's first index is masked with 0x3FFFFFFF (a
+no-op for any index a field can have): LLVM then knows that a0 + l cannot overflow, sees the lanes' addresses
+as consecutive and loads them as one vector, instead of element by element into pieces of 4, 2 and 1 that
+the neighbour loop then shuffles together at every pair.
 
 The terms and their order follow Simulation._forces and Simulation._update (the passes over particles
 that serve 3D and the GPU); tests/test_lanes.py checks both passes against them. Each particle's sums
@@ -35,20 +43,35 @@ class LanePasses:
 
     @ti.func
     def _lane_load(self, a0, a1, f: ti.template()):
-        """Lane vector of scalar field f over the chunk [a0, a1) (lanes past a1 repeat a1 - 1)."""
+        """Lane vector of scalar field f[a0 .. a0 + LANES - 1]."""
         out = ti.Vector.zero(float, LANES)
         for l in ti.static(range(LANES)):
-            out[l] = f[ti.min(a0 + l, a1 - 1)]
+            out[l] = f[a0 + l]
         return out
 
     @ti.func
     def _lane_load_vec(self, a0, a1, f: ti.template()):
-        """Lane vectors of the x and y components of vector field f over the chunk [a0, a1)."""
+        """Lane vectors of the x and y components of vector field f[a0 .. a0 + LANES - 1]."""
         ox, oy = ti.Vector.zero(float, LANES), ti.Vector.zero(float, LANES)
         for l in ti.static(range(LANES)):
-            i = ti.min(a0 + l, a1 - 1)
-            ox[l], oy[l] = f[i][0], f[i][1]
+            ox[l], oy[l] = f[a0 + l][0], f[a0 + l][1]
         return ox, oy
+
+    @ti.func
+    def _lane_own(self, a0, a1):
+        """Which lanes hold the chunk's own particles [a0, a1) (a lane vector of booleans)."""
+        lane = ti.Vector([l for l in ti.static(range(LANES))])
+        return a0 + lane < a1
+
+    @ti.func
+    def _own_max(self, own, M):
+        """Maximum of lane vector M over the chunk's own lanes (lane 0 is always one)."""
+        return ti.select(own, M, M[0]).max()
+
+    @ti.func
+    def _own_min(self, own, M):
+        """Minimum of lane vector M over the chunk's own lanes."""
+        return ti.select(own, M, M[0]).min()
 
     # Stores back to the fields, lane by lane, component by component, each lane's store in its own branch:
     # no block then holds one lane's components side by side, which the SLP vectoriser would pack into a
@@ -73,15 +96,15 @@ class LanePasses:
 
     @ti.func
     def _lane_checks(self, a0, a1, x1x, x1y, vx, vy, rho1):
-        """The reductions of the divergence check (Simulation._next_state) a chunk at a time: lanes past a1
-        repeat the last particle, which leaves a maximum or a minimum alone; sums and counts take only the
-        chunk's own lanes."""
+        """The reductions of the divergence check (Simulation._next_state) a chunk at a time, over the chunk's
+        own lanes."""
         lane = ti.Vector([l for l in ti.static(range(LANES))])
-        own = ti.select(a0 + lane < a1, 1.0, 0.0)
-        ti.atomic_max(self.red[RHO_ERR][None], ti.abs(rho1 / self.rho0 - 1.0).max())
-        self.red[CHECKSUM][None] += (own * (x1x + x1y + vx + vy + rho1 / self.rho0)).sum()
-        self._grow_box(ti.Vector([x1x.min(), x1y.min()]))
-        self._grow_box(ti.Vector([x1x.max(), x1y.max()]))
+        is_own = self._lane_own(a0, a1)
+        own = ti.select(is_own, 1.0, 0.0)
+        ti.atomic_max(self.red[RHO_ERR][None], self._own_max(is_own, ti.abs(rho1 / self.rho0 - 1.0)))
+        self.red[CHECKSUM][None] += ti.select(is_own, x1x + x1y + vx + vy + rho1 / self.rho0, 0.0).sum()
+        self._grow_box(ti.Vector([self._own_min(is_own, x1x), self._own_min(is_own, x1y)]))
+        self._grow_box(ti.Vector([self._own_max(is_own, x1x), self._own_max(is_own, x1y)]))
         out = own * 0.0
         if ti.static(not self.periodic[0]):
             out = ti.max(out, ti.select((x1x < self.box_lo[0]) | (x1x >= self.box_hi[0]), 1.0, 0.0))
@@ -158,7 +181,7 @@ class LanePasses:
             self.red[k][None] = 0.0
         for t in range(self.fgrid.n_chunks[None]):
             nu, dv, dc = nu_m, div_v, delta_coeff  # loop-local copies (see Simulation._forces)
-            a0, a1 = self.fgrid.chunk_a0[t], self.fgrid.chunk_a1[t]
+            a0, a1 = self.fgrid.chunk_a0[t] & 0x3FFFFFFF, self.fgrid.chunk_a1[t]  # see the module's docstring
             cc, span = self.fgrid.coord_of(self.fgrid.chunk_cell[t]), self.fgrid.chunk_span[t]
             xx, xy = self._lane_load_vec(a0, a1, self.x)
             vx, vy = self._lane_load_vec(a0, a1, self.v)
@@ -168,7 +191,7 @@ class LanePasses:
             Txx, Txy, Tyy = rho_a * 0.0, rho_a * 0.0, rho_a * 0.0
             if ti.static(one_pass & WITH_SPS):
                 for l in ti.static(range(LANES)):
-                    T = self.tau_r2[ti.min(a0 + l, a1 - 1)]
+                    T = self.tau_r2[a0 + l]
                     Txx[l], Txy[l], Tyy[l] = T[0, 0], T[0, 1], T[1, 1]
             ax, ay, D, D_diff = rho_a * 0.0, rho_a * 0.0, rho_a * 0.0, rho_a * 0.0
             Gxx, Gxy, Gyx, Gyy = rho_a * 0.0, rho_a * 0.0, rho_a * 0.0, rho_a * 0.0
@@ -225,10 +248,11 @@ class LanePasses:
                 self._lane_store_vec(a0, a1, self.xs, xsx, xsy)
             if ti.static(one_pass & WITH_GRAD):
                 self._lane_store_matrix(a0, a1, self.grad_v_n, Gxx, Gxy, Gyx, Gyy)
-            # the chunk's maxima (lanes past a1 repeat the last particle, which leaves a maximum alone)
-            ti.atomic_max(self.red[A_MAX][None], ti.sqrt(ax * ax + ay * ay).max())
-            ti.atomic_max(self.red[V_MAX][None], ti.sqrt(vx * vx + vy * vy).max())
-            ti.atomic_max(self.red[NU_MAX][None], self._lane_load(a0, a1, self.nu_t).max())
+            # the chunk's maxima, over its own lanes
+            own = self._lane_own(a0, a1)
+            ti.atomic_max(self.red[A_MAX][None], self._own_max(own, ti.sqrt(ax * ax + ay * ay)))
+            ti.atomic_max(self.red[V_MAX][None], self._own_max(own, ti.sqrt(vx * vx + vy * vy)))
+            ti.atomic_max(self.red[NU_MAX][None], self._own_max(own, self._lane_load(a0, a1, self.nu_t)))
         self._pack_stats((A_MAX, V_MAX, NU_MAX), stats)
 
     @ti.kernel
@@ -244,7 +268,7 @@ class LanePasses:
             self.v_n[i] = self.v[i] + dt * self.acc[i]
         for t in range(self.fgrid.n_chunks[None]):
             dt_, eps, dc = dt, eps_xsph, delta_coeff  # loop-local copies (see Simulation._forces)
-            a0, a1 = self.fgrid.chunk_a0[t], self.fgrid.chunk_a1[t]
+            a0, a1 = self.fgrid.chunk_a0[t] & 0x3FFFFFFF, self.fgrid.chunk_a1[t]  # see the module's docstring
             cc, span = self.fgrid.coord_of(self.fgrid.chunk_cell[t]), self.fgrid.chunk_span[t]
             xx, xy = self._lane_load_vec(a0, a1, self.x)
             vx, vy = self._lane_load_vec(a0, a1, self.v_n)  # v^{n+1}

@@ -93,6 +93,13 @@ class Snapshot:
         return self.kind == FLUID
 
 
+def _padded(a, n, dtype):
+    """a as a contiguous array of `dtype`, zero rows appended to n rows (the lane fields' padding)."""
+    out = np.zeros((n,) + a.shape[1:], dtype)
+    out[: len(a)] = a
+    return out
+
+
 @backend.fast_instance_attributes
 @ti.data_oriented
 class Simulation(LanePasses):
@@ -150,10 +157,15 @@ class Simulation(LanePasses):
 
         vec, mat = ti.types.vector(d, real), ti.types.matrix(d, d, real)
         N = self.n
+        # the fields that the lane passes read a chunk at a time, LANES particles from its first (lanes.py), are
+        # LANES longer (those lanes past the end are read, never used); x, v and v_n as structs of arrays, so
+        # that a chunk's x (or y) components lie side by side
+        Nl = N + (LANES if self.lanes_capable else 0)
+        lane_vec = dict(n=d, dtype=real, shape=Nl, layout=ti.Layout.SOA)
         # state (sorted by cell) and the next-step buffers (*_n) that _sort gathers from
-        self.x, self.x_n = vec.field(shape=N), vec.field(shape=N)
-        self.v, self.v_n = vec.field(shape=N), vec.field(shape=N)
-        self.rho, self.rho_n = ti.field(real, N), ti.field(real, N)
+        self.x, self.x_n = ti.Vector.field(**lane_vec), vec.field(shape=N)
+        self.v, self.v_n = ti.Vector.field(**lane_vec), ti.Vector.field(**lane_vec)
+        self.rho, self.rho_n = ti.field(real, Nl), ti.field(real, N)
         self.grad_v, self.grad_v_n = mat.field(shape=N), mat.field(shape=N)
         self.m, self.m_n = ti.field(real, N), ti.field(real, N)
         self.kind, self.kind_n = ti.field(ti.i32, N), ti.field(ti.i32, N)
@@ -168,10 +180,10 @@ class Simulation(LanePasses):
         self.drho = ti.field(real, N)
         self.drho_diff = ti.field(real, N)  # the delta-SPH part of drho (Verlet: applied lagged, see integrator.py)
         self.xs = vec.field(shape=N)  # XSPH correction of the one-pass scheme
-        self.nu_t = ti.field(real, N)
-        self.tau_r2 = mat.field(shape=N)  # T / rho^2 of the SPS stress (present)
-        self.p_r2 = ti.field(real, N)  # p / rho^2
-        self.inv_rho = ti.field(real, N)  # 1 / rho
+        self.nu_t = ti.field(real, Nl)
+        self.tau_r2 = mat.field(shape=Nl)  # T / rho^2 of the SPS stress (present)
+        self.p_r2 = ti.field(real, Nl)  # p / rho^2
+        self.inv_rho = ti.field(real, Nl)  # 1 / rho
         self.v_ghost = vec.field(shape=N)
         # the reductions, written by the kernel that computes them straight into this array (a kernel's
         # ndarray argument): a field's to_numpy() is one more parallel task, about 0.2 ms a read on this VM
@@ -246,7 +258,7 @@ class Simulation(LanePasses):
         order = np.concatenate([np.flatnonzero(kind == FLUID), np.flatnonzero(kind != FLUID)])
         g = np.zeros((N, d, d)) if grad_v is None else np.asarray(grad_v)
         self.x_n.from_numpy(np.ascontiguousarray(np.asarray(x)[order], dtype=np_real))
-        self.v_n.from_numpy(np.ascontiguousarray(np.asarray(v)[order], dtype=np_real))
+        self.v_n.from_numpy(_padded(np.asarray(v)[order], self.v_n.shape[0], np_real))
         self.rho_n.from_numpy(np.ascontiguousarray(np.asarray(rho)[order], dtype=np_real))
         self.m_n.from_numpy(np.ascontiguousarray(np.asarray(m)[order], dtype=np_real))
         self.kind_n.from_numpy(np.ascontiguousarray(kind[order], dtype=np.int32))
@@ -786,7 +798,7 @@ class Simulation(LanePasses):
     def state(self) -> dict:
         """Everything needed to continue bit-identically: arrays in the internal (cell-sorted) order."""
         return {"t": self.t, "step": self.step_count, "dt": self.dt, "dt0": -1.0 if self.dt0 is None else self.dt0,
-                "x": self.x.to_numpy(), "v": self.v.to_numpy(), "rho": self.rho.to_numpy(),
+                "x": self.x.to_numpy()[:self.n], "v": self.v.to_numpy()[:self.n], "rho": self.rho.to_numpy()[:self.n],
                 "grad_v": self.grad_v.to_numpy(), "m": self.m.to_numpy(), "kind": self.kind.to_numpy(),
                 "pid": self.pid.to_numpy(), "v_prev": self.v_prev.to_numpy(), "rho_prev": self.rho_prev.to_numpy(),
                 "verlet_steps": self.verlet_steps, "grad_valid": self.grad_valid}

@@ -95,6 +95,26 @@ def test_lane_forces_on_a_periodic_axis_three_cells_long():
     assert np.abs(ref["acc"]).max() > 1.0 and np.abs(ref["grad_v_n"]).max() > 1.0
 
 
+def test_lanes_without_walls_leave_the_fields_padding_out():
+    """A fully periodic box has no walls after the fluid: the last chunk's lanes past its end read the lane
+    fields' padding (zeros, Simulation), and the maxima and the divergence checks must leave them out, as
+    the passes over particles have none."""
+    sc = scene.periodic_box((23, 21), jitter=0.2, seed=3,
+                            velocity=lambda x: np.stack([np.sin(20 * x[:, 1]), np.cos(20 * x[:, 0])], -1))
+    sim = Simulation(sc, Params(method="present", integrator="symplectic", cs=0.2))
+    assert sim.nw == 0 and sim.nf % 8 != 0
+    c = sim._coefficients()
+    out = []
+    for forces, update in ((sim._forces, sim._update), (sim._forces_lanes, sim._update_lanes)):
+        sim._prepass(c["cs_delta2"], c["use_sps"])
+        forces(c["nu_m"], c["use_sps"], c["div_v"], 0.0, 0.0, 0, sim.stats)
+        a = sim.stats[:3].copy()
+        update(1e-4, c["eps_xsph"], c["delta_coeff"], sim.stats)
+        out.append(np.concatenate([a, sim.stats[3:6], [f[None] for f in sim.fluid_lo + sim.fluid_hi]]))
+    assert np.allclose(out[1], out[0], rtol=2e-6, atol=1e-6)
+    assert out[0][0] > 1.0 and out[0][3] < 0.01  # max |a| (m/s^2) and max |rho/rho0 - 1|
+
+
 @pytest.mark.parametrize("method,delta_sph,scene_of", [("sph", 0.0, "column"), ("present", 0.1, "column"),
                                                        ("xsph", 0.1, "column"), ("present", 0.0, "periodic"),
                                                        ("xsph", 0.0, "periodic")])
