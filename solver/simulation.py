@@ -159,9 +159,10 @@ class Simulation(LanePasses):
         N = self.n
         # the fields that the lane passes read a chunk at a time, LANES particles from its first (lanes.py), are
         # LANES longer (those lanes past the end are read, never used); x, v and v_n as structs of arrays, so
-        # that a chunk's x (or y) components lie side by side
+        # that a chunk's x (or y) components lie side by side (elsewhere arrays of structs as before: in 3D the
+        # two layouts timed alike within this VM's noise)
         Nl = N + (LANES if self.lanes_capable else 0)
-        lane_vec = dict(n=d, dtype=real, shape=Nl, layout=ti.Layout.SOA)
+        lane_vec = dict(n=d, dtype=real, shape=Nl, layout=ti.Layout.SOA if self.lanes_capable else ti.Layout.AOS)
         # state (sorted by cell) and the next-step buffers (*_n) that _sort gathers from
         self.x, self.x_n = ti.Vector.field(**lane_vec), vec.field(shape=N)
         self.v, self.v_n = ti.Vector.field(**lane_vec), ti.Vector.field(**lane_vec)
