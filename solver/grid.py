@@ -68,8 +68,8 @@ class NeighbourGrid:
         self.n_cells = int(math.prod(n))
         if self.n_cells > MAX_CELLS:
             raise ConfigError("scene.box", f"{self.n_cells} cells",
-                              f"a domain of at most {MAX_CELLS} cells of 2h / {reach} (along x 2h / {reach * x_split}): "
-                              "shrink the box or raise dx")
+                              f"a domain of at most {MAX_CELLS} cells of 2h / {reach} "
+                              f"(along x 2h / {reach * x_split}): shrink the box or raise dx")
         self.capacity = max(capacity, 1)
         self.offset = offset  # index of this grid's first particle in the particle arrays
         self.serial_scatter = serial_scatter

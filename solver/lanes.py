@@ -3,8 +3,8 @@
 A task takes a chunk of at most LANES fluid particles from up to x_split consecutive cells of one row (the
 fluid grid's cells are 2h / x_split wide along x; the grid lists the chunks at each build) and holds each
 per-particle quantity of its particles a as a lane vector, one element a particle. For every neighbour b of
-the chunk's stencil (its cells, 2h to each side) it evaluates the pair terms of all its lanes at once, with b's values
-broadcast: every operation is elementwise over the lanes, and LLVM packs them into SIMD instructions
+the chunk's stencil (its cells, 2h to each side) it evaluates the pair terms of all its lanes at once, with
+b's values broadcast: every operation is elementwise over the lanes, and LLVM packs them into SIMD instructions
 (AVX2: 8 floats). The sums of a stay in registers; nothing is written inside the neighbour loop, which is
 what lets the compiler vectorise it (a store to a field there makes it reload every field's address each
 pair). There is no support test: W and grad W vanish beyond 2h (kernel.py: max(2 - q, 0)), and r^2 is
@@ -12,12 +12,12 @@ kept away from 0 so that the pair of a particle with itself gives 0 (r_ab = 0 in
 lanes are the LANES particles from its first: those past its end belong to the next chunk (or to the
 fields' padding, Simulation), are evaluated alongside, never written back, and left out of every reduction.
 
-Two things keep the lanes in whole SIMD vectors, and each was worth 15 - 20 % of the force kernel (sph, 40k,
-1 thread, docs/benchmarks.md session 10): the lane loads read LANES consecutive elements (no clamp at the
-chunk's end), and x, v and v_n are structs of arrays. The chunk's first index is masked with 0x3FFFFFFF (a
-no-op for any index a field can have): LLVM then knows that a0 + l cannot overflow, sees the lanes' addresses
-as consecutive and loads them as one vector, instead of element by element into pieces of 4, 2 and 1 that
-the neighbour loop then shuffles together at every pair.
+Three things keep the lanes in whole SIMD vectors: the lane loads read LANES consecutive elements (no clamp
+at the chunk's end), x, v and v_n are structs of arrays, and the chunk's first index is masked with
+0x3FFFFFFF (a no-op for any index a field can have). LLVM then knows that a0 + l cannot overflow, sees the
+lanes' addresses as consecutive and loads them as one vector, instead of element by element into pieces of
+4, 2 and 1 that the neighbour loop shuffles together at every pair. Together: force kernel 5.11 -> 3.88 ms
+(sph, 40k, 1 thread); leaving out any one of the three costs 9 to 30 % (docs/benchmarks.md, session 10).
 
 The terms and their order follow Simulation._forces and Simulation._update (the passes over particles
 that serve 3D and the GPU); tests/test_lanes.py checks both passes against them. Each particle's sums

@@ -799,7 +799,8 @@ class Simulation(LanePasses):
     def state(self) -> dict:
         """Everything needed to continue bit-identically: arrays in the internal (cell-sorted) order."""
         return {"t": self.t, "step": self.step_count, "dt": self.dt, "dt0": -1.0 if self.dt0 is None else self.dt0,
-                "x": self.x.to_numpy()[:self.n], "v": self.v.to_numpy()[:self.n], "rho": self.rho.to_numpy()[:self.n],
+                "x": self.x.to_numpy()[: self.n], "v": self.v.to_numpy()[: self.n],
+                "rho": self.rho.to_numpy()[: self.n],
                 "grad_v": self.grad_v.to_numpy(), "m": self.m.to_numpy(), "kind": self.kind.to_numpy(),
                 "pid": self.pid.to_numpy(), "v_prev": self.v_prev.to_numpy(), "rho_prev": self.rho_prev.to_numpy(),
                 "verlet_steps": self.verlet_steps, "grad_valid": self.grad_valid}
