@@ -1,0 +1,57 @@
+"""The viscous terms of physics.md 3.4 against the analytic acceleration of a shear wave.
+
+u = (U sin(k y), 0) in a fully periodic box, uniform density (so p = 0 and div v = 0):
+- laminar (Morris et al. 1997): a_x = m nu d2u/dy2 = -m nu k^2 U sin(k y);
+- SPS stress (present): a_x = div(2 nu_t S)_x = d/dy (nu_t du/dy), nu_t = (C_S h)^2 |du/dy|,
+  so a_x = (C_S h)^2 d/dy(|u'| u') = -2 (C_S h)^2 U^2 k^3 |cos(k y)| sin(k y).
+"""
+import numpy as np
+import pytest
+
+from solver import Params, Simulation, scene
+
+DX, U, NX = 0.01, 1.0, 8  # 8 columns: the periodic x axis must hold 3 x 2h
+
+
+def shear_wave(ny):
+    k = 2 * np.pi / (ny * DX)
+    sc = scene.periodic_box((NX, ny), dx=DX, velocity=lambda x: np.stack([U * np.sin(k * x[:, 1]), 0 * x[:, 1]], 1))
+    return sc, k
+
+
+def laminar_error(ny, m=100.0):
+    sc, k = shear_wave(ny)
+    sim = Simulation(sc, Params(method="sph", visc_mult=m))
+    a, y = sim.evaluate_acceleration(), sim.snapshot().x[:, 1]
+    amp = m * sc.nu * k**2 * U
+    return np.abs(a[:, 0] + amp * np.sin(k * y)).max() / amp, np.abs(a[:, 1]).max() / amp
+
+
+def test_laminar_term_is_nu_times_the_laplacian_to_second_order():
+    """Measured: 2.07 % of the amplitude at 16 particles a wavelength (k h = 0.51), 0.54 % at 32."""
+    coarse, _ = laminar_error(16)
+    fine, across = laminar_error(32)
+    assert fine < 0.01 and across < 1e-5
+    assert coarse / fine > 3.0  # second order: 4 for an error ~ (k h)^2
+
+
+def test_sps_stress_divergence_matches_the_smagorinsky_shear_wave():
+    """present minus present at C_S = 0 is the SPS acceleration alone (div v = 0 here, so -v div v is 0).
+    Measured at 64 particles a wavelength (k h = 0.13): 1.6 % above the analytic amplitude in a least-squares
+    fit, 0.8 % at most where |cos(k y)| > 0.3 (near cos = 0 the kink of |u'| is smoothed over 2h). The lattice
+    itself sets part of that: its SPH du/dy of a linear shear is 1.0105 gamma, and the term is cubic in it.
+    Delta = dx instead of h would be 41 % low, a missing factor 2 in T 50 %."""
+    cs = 0.1
+    sc, k = shear_wave(64)
+    sim = Simulation(sc, Params(method="present", visc_mult=100.0, cs=cs))
+    a_on = sim.evaluate_acceleration()
+    sim.params.cs = 0.0
+    a_sps = a_on - sim.evaluate_acceleration()
+    y = sim.snapshot().x[:, 1]
+    amp = 2 * (cs * sc.h) ** 2 * U**2 * k**3
+    expected = -amp * np.abs(np.cos(k * y)) * np.sin(k * y)
+    fit = (a_sps[:, 0] * expected).sum() / (expected**2).sum()
+    away = np.abs(np.cos(k * y)) > 0.3
+    assert fit == pytest.approx(1.0, abs=0.03)
+    assert np.abs(a_sps[away, 0] - expected[away]).max() < 0.02 * amp
+    assert np.abs(a_sps[:, 1]).max() < 1e-3 * amp
