@@ -1,6 +1,7 @@
-"""The viscous terms of physics.md 3.4 against the analytic acceleration of a shear wave.
+"""The pair terms of physics.md 3.3 - 3.4 against analytic values on waves in a fully periodic box.
 
-u = (U sin(k y), 0) in a fully periodic box, uniform density (so p = 0 and div v = 0):
+Continuity and pressure: a plane wave along x (last test). The viscous terms: a shear wave
+u = (U sin(k y), 0), uniform density (so p = 0 and div v = 0):
 - laminar (Morris et al. 1997): a_x = m nu d2u/dy2 = -m nu k^2 U sin(k y);
 - SPS stress (present): a_x = div(2 nu_t S)_x = d/dy (nu_t du/dy), nu_t = (C_S h)^2 |du/dy|,
   so a_x = (C_S h)^2 d/dy(|u'| u') = -2 (C_S h)^2 U^2 k^3 |cos(k y)| sin(k y).
@@ -55,3 +56,30 @@ def test_sps_stress_divergence_matches_the_smagorinsky_shear_wave():
     assert fit == pytest.approx(1.0, abs=0.03)
     assert np.abs(a_sps[away, 0] - expected[away]).max() < 0.02 * amp
     assert np.abs(a_sps[:, 1]).max() < 1e-3 * amp
+
+
+def test_continuity_and_pressure_terms_of_a_plane_wave():
+    """v = (U sin(k x), 0) gives drho/dt = -rho0 U k cos(k x) (physics.md 3.3); rho = rho0 (1 + e sin(k x)) gives
+    a_x = -(dp/dx) / rho with p from Tait (3.2, 3.4). Largest error, as a share of the amplitude, at 16 / 32 / 64
+    particles a wavelength (k h = 0.51 / 0.26 / 0.13): continuity 3.1 / 0.01 / 0.79 %, pressure 3.2 / 0.16 / 0.84 %.
+    Two errors of opposite sign: the kernel's smoothing, ~ (k h)^2, and the lattice's, whose SPH gradient of a
+    linear field is 1.0105 x the exact one at h = 1.3 dx (they cancel near 32). Tested at 64."""
+    ny, n_wave, e = 8, 64, 1e-3
+    k = 2 * np.pi / (n_wave * DX)
+    sc = scene.periodic_box((n_wave, ny), dx=DX, velocity=lambda x: np.stack([U * np.sin(k * x[:, 0]), 0 * x[:, 0]], 1))
+    sim = Simulation(sc, Params(method="sph"))
+    x = sim.snapshot().x[:, 0]
+    amp = sc.rho0 * U * k
+    drho = sim.density_rate()
+    assert np.abs(drho + amp * np.cos(k * x)).max() < 0.015 * amp
+
+    still = scene.periodic_box((n_wave, ny), dx=DX)
+    still.rho[:] = still.rho0 * (1 + e * np.sin(k * still.x[:, 0]))
+    sim = Simulation(still, Params(method="sph"))
+    a, x = sim.evaluate_acceleration(), sim.snapshot().x[:, 0]
+    rho = still.rho0 * (1 + e * np.sin(k * x))
+    dp_drho = 7 * still.B / still.rho0 * (rho / still.rho0) ** 6  # d/drho of B [(rho/rho0)^7 - 1]
+    expected = -dp_drho * still.rho0 * e * k * np.cos(k * x) / rho
+    scale = np.abs(expected).max()
+    assert np.abs(a[:, 0] - expected).max() < 0.015 * scale
+    assert np.abs(a[:, 1]).max() < 1e-4 * scale
