@@ -15,8 +15,8 @@ rises from 67 mJ (0.45 s) to 99 mJ (1 s). In a tank with a periodic x axis and o
 is the same: kinetic energy 78 -> 108 mJ over 0.5 - 1 s, RMS speed 1.80 -> 2.12 %, total within -61 .. -27 mJ.
 So the motion is released from the particle configuration (potential + internal energy), not created by the
 scheme or by the walls. And it is particle-scale noise: at 1 s the mean velocities of 4 dx boxes (16 particles)
-carry 12 % of the kinetic energy, of 8 dx boxes 7 % (uncorrelated velocities would give 6 % and 1.6 %, a
-coherent flow 100 %). The SPH particles, a Hamiltonian system, move from the ordered lattice towards
+carry 12 % of the kinetic energy (8.6 % in the test's run, sampled every 0.01 s), of 8 dx boxes 7 %
+(uncorrelated velocities would give 6 % and 1.6 %, a coherent flow 100 %). The SPH particles, a Hamiltonian system, move from the ordered lattice towards
 equipartition, and only dissipation (100 x viscosity, delta-SPH) takes that noise out. A settled start does
 not stop it: after 3 s of settling with kinetic damping (sph at 100 x, v = 0 at every peak of the kinetic
 energy, residual 0.13 % of sqrt(gH)) present still grows, 0.28 % at 0.5 s -> 0.42 % at 1 s.
