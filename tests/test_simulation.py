@@ -2,8 +2,10 @@
 import numpy as np
 import pytest
 
+from app.metrics import kinetic_energy
 from solver import DivergenceError, Params, Simulation, scene
 from solver import kernel as K
+from solver.eos import internal_energy
 from solver.errors import ConfigError
 from solver.scene import FLUID, Scene, lattice
 
@@ -59,6 +61,33 @@ def test_pair_forces_conserve_momentum(method):
     assert np.linalg.norm(P - P0) / scale < 1e-5
     # and it moved: the test is not trivially passing
     assert np.abs(sim.snapshot().v - s0.v).max() > 1e-4
+
+
+@pytest.mark.parametrize("method", ["sph", "xsph", "present"])
+def test_a_standing_sound_wave_conserves_energy(method):
+    """v = U sin(k x) in a periodic box: the energy swings between kinetic and Tait internal energy (3.2 - 3.4),
+    and the symplectic scheme (3.7) brings the total back at whole periods. Measured at 32 particles a
+    wavelength, U = 0.01 m/s (100 steps a period): within a period the total swings by +-3 % (symplectic Euler's
+    energy error), at t = 2T it is back within 1e-4 (sph 8e-6, present -1e-4: its -v div v is not a pair term).
+    A force a += 0.5 v would add 6.6 % by 2T; a density rate scaled by 1.05 moves the period."""
+    n_wave, U = 32, 0.01
+    k = 2 * np.pi / (n_wave * 0.01)
+    sc = scene.periodic_box((n_wave, 8), dx=0.01, velocity=lambda x: np.stack([U * np.sin(k * x[:, 0]), 0 * x[:, 0]], 1))
+    sim = Simulation(sc, Params(method=method, visc_mult=1.0))
+
+    def energies():
+        s = sim.snapshot()
+        return kinetic_energy(s, sc.mass), sc.mass * internal_energy(s.rho.astype(np.float64), sc.rho0, sc.B).sum()
+
+    e0 = sum(energies())
+    period = n_wave * sc.dx / sc.c0
+    kinetic = []
+    for i in range(1, 41):
+        sim.advance_to(i * period / 20)
+        kinetic.append(energies()[0])
+        if i % 20 == 0:
+            assert abs(sum(energies()) / e0 - 1) < 1e-3
+    assert min(kinetic) < 0.01 * e0  # at quarter periods all of it is internal energy
 
 
 def test_present_div_v_term_is_minus_v_div_v():

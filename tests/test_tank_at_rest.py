@@ -10,11 +10,12 @@ rearranges into a denser packing in a burst that peaks at 0.65 s. After that,
   at 100 x it decays like sph. So it is the viscosity, not the extra terms.
 The energy budget (kinetic + potential + Tait internal, solver/eos.py) shows where the growth comes from.
 For present from the lattice (session 11, 1 s, every 0.05 s): the burst takes the total down by about 55 mJ
-(0.35 - 0.45 s); after it the total wanders within -60 .. +12 mJ of its 238.38 J, while the kinetic energy
+(0.35 - 0.45 s); after it the total wanders within -57 .. +12 mJ of its 238.38 J, while the kinetic energy
 rises from 67 mJ (0.45 s) to 99 mJ (1 s). In a tank with a periodic x axis and only the bed (no side walls) it
 is the same: kinetic energy 78 -> 108 mJ over 0.5 - 1 s, RMS speed 1.80 -> 2.12 %, total within -61 .. -27 mJ.
 So the motion is released from the particle configuration (potential + internal energy), not created by the
-scheme or by the walls. And it is particle-scale noise: at 1 s the mean velocities of 4 dx boxes (16 particles)
+scheme or by the walls (that the scheme conserves energy is tested sharply on a sound wave, test_simulation.py;
+here the total swings by about +-20 mJ, too much for a sharp bound). And it is particle-scale noise: at 1 s the mean velocities of 4 dx boxes (16 particles)
 carry 12 % of the kinetic energy (8.6 % in the test's run, sampled every 0.01 s), of 8 dx boxes 7 %
 (uncorrelated velocities would give 6 % and 1.6 %, a coherent flow 100 %). The SPH particles, a Hamiltonian system, move from the ordered lattice towards
 equipartition, and only dissipation (100 x viscosity, delta-SPH) takes that noise out. A settled start does
@@ -38,9 +39,7 @@ here as the record. Speeds here are samples at 0.5 s and 1 s, not the test's win
 import numpy as np
 import pytest
 
-from app.metrics import kinetic_energy, potential_energy
 from solver import Params, Simulation, scene
-from solver.eos import internal_energy
 from solver.settle import settle
 
 DX = 0.008
@@ -52,27 +51,18 @@ def run_tank(method, visc_mult=None, t_end=1.0, sample=0.01, delta_sph=0.0, inte
     sim = Simulation(sc, Params(method=method, visc_mult=visc_mult, delta_sph=delta_sph, integrator=integrator))
     H, L = sc.info["depth"], sc.info["tank_length"]
     rows, worst = [], {"y_min": np.inf, "x_min": np.inf, "x_max": -np.inf}
-    e0 = total_energy(sim.snapshot(), sc)
     for k in range(1, int(round(t_end / sample)) + 1):
         sim.advance_to(k * sample)
         s = sim.snapshot()
         f = s.fluid
         bottom = f & (s.x[:, 1] < DX)
         speed = np.linalg.norm(s.v[f], axis=1)
-        rows.append((sim.t, s.p[bottom].mean(), np.sqrt((speed**2).mean()), kinetic_energy(s, sc.mass),
-                     total_energy(s, sc) - e0))
+        rows.append((sim.t, s.p[bottom].mean(), np.sqrt((speed**2).mean())))
         worst["y_min"] = min(worst["y_min"], s.x[f, 1].min())
         worst["x_min"] = min(worst["x_min"], s.x[f, 0].min())
         worst["x_max"] = max(worst["x_max"], s.x[f, 0].max())
     worst["coarse_ke"] = coarse_ke_fraction(s, 4 * DX)
     return np.array(rows), worst, H, L
-
-
-def total_energy(s, sc):
-    """Kinetic + potential + Tait internal energy of the fluid [J per metre of span]."""
-    f = s.fluid
-    u = sc.mass * internal_energy(s.rho[f].astype(np.float64), sc.rho0, sc.B).sum()
-    return kinetic_energy(s, sc.mass) + potential_energy(s, sc.mass, sc.body_force) + u
 
 
 def coarse_ke_fraction(s, box):
@@ -90,7 +80,7 @@ def coarse_ke_fraction(s, box):
 @pytest.mark.parametrize("method", ["sph", "xsph", "present"])
 def test_tank_at_rest_holds(method):
     rows, worst, H, L = run_tank(method)
-    t, p_bottom, rms, ke, d_energy = rows.T
+    t, p_bottom, rms = rows.T
     p_ref = 1000.0 * G * (H - DX / 2)  # rho0 g (H - dx/2) at the bottom layer
     late = t >= 0.5 - 1e-9
     assert abs(p_bottom[late].mean() / p_ref - 1) < 0.02
@@ -98,12 +88,6 @@ def test_tank_at_rest_holds(method):
     c = np.sqrt(G * H)
     at_half = rms[(t > 0.445) & (t < 0.505)].mean()  # RMS speed around 0.5 s and around 1 s
     at_one = rms[t > 0.945].mean()
-    # the motion is released, not created: over 0.8 - 1 s the total energy rises by less than a quarter of
-    # the kinetic energy, so at least 3/4 of that came from potential + internal energy. Measured: sph -6.4,
-    # xsph -4.8, present -0.06. A coarse bound (the scheme's own energy error is +-20 mJ here): a source
-    # a += 0.5 v in present's pass gave 0.21 and passed; the bound catches sources larger than that.
-    end = t > 0.795
-    assert d_energy[end].mean() < 0.25 * ke[end].mean()
     if method in ("present", "xsph"):
         assert at_one < 1.35 * at_half and at_one < 0.03 * c
         assert worst["coarse_ke"] < 0.3  # particle-scale noise, not a slosh or a current
@@ -116,7 +100,7 @@ def test_tank_at_rest_holds(method):
 def test_delta_sph_stops_the_present_tank_from_growing():
     """With delta-SPH at 0.1 (physics.md 4.2) present at water's viscosity meets the no-growth rule."""
     rows, worst, H, L = run_tank("present", delta_sph=0.1)
-    t, p_bottom, rms = rows.T[:3]
+    t, p_bottom, rms = rows.T
     assert abs(p_bottom[t >= 0.5 - 1e-9].mean() / (1000.0 * G * (H - DX / 2)) - 1) < 0.02
     assert worst["y_min"] > 0 and worst["x_min"] > 0 and worst["x_max"] < L
     assert rms[t > 0.945].mean() <= rms[(t > 0.445) & (t < 0.505)].mean()
@@ -126,7 +110,7 @@ def test_verlet_keeps_the_tank_at_rest():
     """The one-pass Verlet scheme (physics.md 3.7) passes the sph rules of 5.1 as the symplectic one does
     (measured: RMS speed 1.40 % of sqrt(gH) at 0.5 s, 0.99 % at 1 s; symplectic 1.52 %, 1.00 %)."""
     rows, worst, H, L = run_tank("sph", integrator="verlet")
-    t, p_bottom, rms = rows.T[:3]
+    t, p_bottom, rms = rows.T
     assert abs(p_bottom[t >= 0.5 - 1e-9].mean() / (1000.0 * G * (H - DX / 2)) - 1) < 0.02
     assert worst["y_min"] > 0 and worst["x_min"] > 0 and worst["x_max"] < L
     at_one = rms[t > 0.945].mean()
@@ -154,7 +138,7 @@ def test_settled_tank_at_rest(method, settled_tank):
     1 s of settling) xsph 0.65 % at 0.5 s, 0.49 % at 1 s; present 0.96 % and 0.98 %. After 1.5 s of
     settling present gave 0.62 % and 0.60 %, after 2 s 0.37 % and 0.44 %: its ratio wanders about 1."""
     rows, worst, H, L = run_tank(method, sc=settled_tank)
-    t, p_bottom, rms = rows.T[:3]
+    t, p_bottom, rms = rows.T
     assert abs(p_bottom[t >= 0.5 - 1e-9].mean() / (1000.0 * G * (H - DX / 2)) - 1) < 0.02
     assert worst["y_min"] > 0 and worst["x_min"] > 0 and worst["x_max"] < L
     c = np.sqrt(G * H)
