@@ -1,4 +1,4 @@
-"""Tait equation of state (solver/eos.py): the internal energy that the tank's energy budget uses."""
+"""Tait equation of state (solver/eos.py): the internal energy of the energy tests (test_simulation.py)."""
 import numpy as np
 
 from solver.eos import internal_energy

@@ -14,10 +14,15 @@ from solver import Params, Simulation, scene
 DX, U, NX = 0.01, 1.0, 8  # 8 columns: the periodic x axis must hold 3 x 2h
 
 
-def shear_wave(ny):
-    k = 2 * np.pi / (ny * DX)
-    sc = scene.periodic_box((NX, ny), dx=DX, velocity=lambda x: np.stack([U * np.sin(k * x[:, 1]), 0 * x[:, 1]], 1))
+def sine_wave(counts, along):
+    """u_x = U sin(k x_along) on a periodic lattice, one wavelength over the `along` axis; returns (scene, k)."""
+    k = 2 * np.pi / (counts[along] * DX)
+    sc = scene.periodic_box(counts, dx=DX, velocity=lambda x: np.stack([U * np.sin(k * x[:, along]), 0 * x[:, 0]], 1))
     return sc, k
+
+
+def shear_wave(ny):
+    return sine_wave((NX, ny), along=1)
 
 
 def laminar_error(ny, m=100.0):
@@ -65,8 +70,7 @@ def test_continuity_and_pressure_terms_of_a_plane_wave():
     Two errors of opposite sign: the kernel's smoothing, ~ (k h)^2, and the lattice's, whose SPH gradient of a
     linear field is 1.0105 x the exact one at h = 1.3 dx (they cancel near 32). Tested at 64."""
     ny, n_wave, e = 8, 64, 1e-3
-    k = 2 * np.pi / (n_wave * DX)
-    sc = scene.periodic_box((n_wave, ny), dx=DX, velocity=lambda x: np.stack([U * np.sin(k * x[:, 0]), 0 * x[:, 0]], 1))
+    sc, k = sine_wave((n_wave, ny), along=0)
     sim = Simulation(sc, Params(method="sph"))
     x = sim.snapshot().x[:, 0]
     amp = sc.rho0 * U * k
