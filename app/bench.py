@@ -499,7 +499,8 @@ def _main(argv) -> int:
         else:
             dxs = a.dx or ([0.0146] if a.quick else [0.0073, 0.005])
             viscs = viscs if not a.quick or a.visc != "1,3,10,30,100" else [1.0, 100.0]
-            deltas = _csv_list("--delta", a.delta, float, "comma-separated coefficients from 0 to 1, e.g. 0,0.1")
+            delta = a.delta if not a.quick or a.delta != "0,0.1" else "0.1"
+            deltas = _csv_list("--delta", delta, float, "comma-separated coefficients from 0 to 1, e.g. 0,0.1")
             for d in deltas:
                 if not 0 <= d <= 1:
                     raise ConfigError("--delta", a.delta, "comma-separated coefficients from 0 to 1, e.g. 0,0.1")

@@ -7,9 +7,11 @@ slower than the CPU backend and has corrupted SPH state on this machine).
 from __future__ import annotations
 
 import contextlib
+import gc
 import inspect
 import io
 import os
+import weakref
 
 import taichi as ti
 
@@ -32,6 +34,7 @@ def init(arch: str = "cpu", precision: str = "f32", threads: int | None = None,
         raise ConfigError("threads", threads, "a positive integer")
     os.environ.setdefault("TI_LOG_LEVEL", "warn")  # no "[Taichi] Starting on arch" line on stdout
     chosen = _resolve(arch)
+    _short_source_positions()
     kw = dict(arch=getattr(ti, chosen), default_fp=ti.f32 if precision == "f32" else ti.f64,
               offline_cache=offline_cache, debug=debug)
     if threads is not None and chosen == "cpu":
@@ -44,7 +47,115 @@ def init(arch: str = "cpu", precision: str = "f32", threads: int | None = None,
     if arch not in ("auto", "cpu") and actual != arch:
         raise ConfigError("arch", arch, f"a backend present on this machine (Taichi fell back to {actual})")
     _state.update(arch=actual, precision=precision, threads=threads)
+    Fields.forget()  # the fields of the runtime before are gone with it
     return actual
+
+
+def _short_source_positions() -> None:
+    """Taichi 1.7 formats, for every AST node of every kernel it compiles, a source excerpt with a caret line
+    wrapped to 80 columns (textwrap), kept only for a compile error's message: some 18,000 a Simulation, 0.4 -
+    0.8 s of its 2.4 s compile here. The message keeps the file, line and function; the excerpt is dropped."""
+    from taichi.lang.ast import ast_transformer_utils as utils
+    ctx = getattr(utils, "ASTTransformerContext", None)
+    if ctx is None or not hasattr(ctx, "get_pos_info") or getattr(ctx, "_short_positions", False):
+        return
+
+    def get_pos_info(self, node):
+        return f'File "{self.file}", line {node.lineno + self.lineno_offset}, in {self.func.func.__name__}:\n'
+
+    ctx.get_pos_info, ctx._short_positions = get_pos_info, True
+
+
+class Fields:
+    """The Taichi fields of one owner (a Simulation, its read-out), requested through scalar(), vector() and
+    matrix() in a fixed order; close() once the owner holds them all.
+
+    Taichi keys each compiled kernel on the fields it touches, so a Simulation on new fields compiles all its
+    kernels anew (4.6 s for the dam break on one core here), even where an earlier one of the same scene did.
+    Fields therefore hands a new owner the fields of a collected owner of the same tag, one by one while each
+    request (kind, type, shape) matches, zeroed as new fields are; where the layouts agree in full the kernels
+    are found compiled (0.3 s). From the first request that differs on, the fields are new. Owners alive at the
+    same time never share a field."""
+
+    _free: list = []  # (tag, [(spec, field), ...]) of collected owners
+    _live: dict = {}  # id(owner) -> (tag, first spec) of the owners not collected yet
+
+    def __init__(self, owner, tag: str):
+        self._owner, self._tag = weakref.ref(owner), tag
+        self._made, self._taken, self._src, self._looked = [], [], None, False
+
+    def scalar(self, dtype, shape):
+        return self._get(("scalar", dtype, _as_shape(shape)), lambda: ti.field(dtype, shape))
+
+    def vector(self, n: int, dtype, shape, layout=ti.Layout.AOS):
+        return self._get(("vector", n, dtype, _as_shape(shape), layout),
+                         lambda: ti.Vector.field(n, dtype, shape, layout=layout))
+
+    def matrix(self, n: int, m: int, dtype, shape):
+        return self._get(("matrix", n, m, dtype, _as_shape(shape)), lambda: ti.Matrix.field(n, m, dtype, shape))
+
+    def _get(self, spec, make):
+        if not self._looked:
+            self._looked = True
+            self._src = self._claim(self._tag, spec)
+        if self._src and self._src[0][0] == spec:
+            f = self._src.pop(0)[1]
+            self._taken.append(f)
+        else:
+            self._src, f = None, make()
+        self._made.append((spec, f))
+        return f
+
+    @classmethod
+    def forget(cls) -> None:
+        """Drop every field kept for reuse (Taichi re-initialised: they belong to the runtime before)."""
+        cls._free.clear()
+        cls._live.clear()
+
+    @classmethod
+    def _claim(cls, tag, spec):
+        """The fields of a collected owner whose first request was spec, or None."""
+        for attempt in range(2):
+            for k, (t, fields) in enumerate(cls._free):
+                if t == tag and fields[0][0] == spec:
+                    del cls._free[k]
+                    return list(fields)
+            if attempt == 1 or (tag, spec) not in cls._live.values():
+                return None
+            gc.collect()  # an owner in a reference cycle goes only when the collector runs
+        return None
+
+    def close(self) -> None:
+        """Zero the fields taken over; free them all for a later owner once this one is collected."""
+        if self._taken:
+            _zero_fields(tuple(self._taken))
+        owner = self._owner()
+        if owner is None or not self._made:
+            return
+        key, tag, made = id(owner), self._tag, list(self._made)
+        Fields._live[key] = (tag, made[0][0])
+
+        def release():
+            Fields._live.pop(key, None)
+            Fields._free.append((tag, made))
+        weakref.finalize(owner, release)
+        self._made, self._taken = [], []
+
+
+def _as_shape(shape) -> tuple:
+    return tuple(int(k) for k in shape) if isinstance(shape, (tuple, list)) else (int(shape),) if shape != () else ()
+
+
+def _zero_fields(fields):
+    """Every entry of the given fields to 0, as Taichi allocates them."""
+    for k0 in ti.static(range(0, len(fields), 32)):  # in blocks of 32 (Taichi warns of longer unrolled loops)
+        for k in ti.static(range(k0, min(k0 + 32, len(fields)))):
+            for I in ti.grouped(fields[k]):
+                fields[k][I] = ti.zero(fields[k][I])
+
+
+_zero_fields.__annotations__ = {"fields": ti.template()}  # not a string (this module's annotations are)
+_zero_fields = ti.kernel(_zero_fields)
 
 
 # Taichi 1.7 keeps at most 512 field trees in one process and crashes (a segmentation fault) past the last:

@@ -28,7 +28,7 @@ import math
 
 import taichi as ti
 
-from .backend import fast_kernels
+from .backend import Fields, fast_kernels
 from .errors import ConfigError
 
 MAX_CELLS = 1 << 26  # 64 M cells = 512 MB of i32 cell tables: more is a mistake in the domain
@@ -38,7 +38,7 @@ SCAN_BLOCK = 4096  # cells per block of the two-level prefix sum
 @ti.data_oriented
 class NeighbourGrid:
     def __init__(self, dim: int, lo, hi, periodic, h: float, capacity: int, offset: int = 0,
-                 serial_scatter: bool = True, reach: int = 1, lanes: int = 0, x_split: int = 1):
+                 serial_scatter: bool = True, reach: int = 1, lanes: int = 0, x_split: int = 1, fields=None):
         self.dim = dim
         self.lo = tuple(float(v) for v in lo)
         self.L = tuple(float(b - a) for a, b in zip(lo, hi))
@@ -82,14 +82,15 @@ class NeighbourGrid:
         # (solver/simulation.py); they sort after every cell, into [n_active, n), and no stencil reaches them
         self.lost_bin = self.n_cells
         self.n_blocks = (self.n_cells + 1 + SCAN_BLOCK - 1) // SCAN_BLOCK
-        self.block_start = ti.field(ti.i32, self.n_blocks + 1)
-        self.cell_start = ti.field(ti.i32, self.n_cells + 2)
-        self.cell_count = ti.field(ti.i32, self.n_cells + 1)
-        self.n_active = ti.field(ti.i32, ())  # particles in cells at the last build (all but the lost)
-        self.cell_of = ti.field(ti.i32, self.capacity)
-        self.last_range = ti.field(ti.i32, 3)  # first and last occupied cell and n at the last serial build
+        F = fields if fields is not None else Fields(self, "grid")  # the owner's, or the grid's own
+        self.block_start = F.scalar(ti.i32, self.n_blocks + 1)
+        self.cell_start = F.scalar(ti.i32, self.n_cells + 2)
+        self.cell_count = F.scalar(ti.i32, self.n_cells + 1)
+        self.n_active = F.scalar(ti.i32, ())  # particles in cells at the last build (all but the lost)
+        self.cell_of = F.scalar(ti.i32, self.capacity)
+        self.last_range = F.scalar(ti.i32, 3)  # first and last occupied cell and n at the last serial build
         # (set by reset(): no kernel runs here, so that an owner's fields all land in one Taichi field tree)
-        self.perm = ti.field(ti.i32, self.capacity)
+        self.perm = F.scalar(ti.i32, self.capacity)
         # lanes > 0 (serial scatter only): the build also lists the particles in chunks of at most `lanes`,
         # [chunk_a0, chunk_a1), in cells chunk_cell .. chunk_cell + chunk_span of one row (span < x_split): a
         # chunk takes the next non-empty cell while that fits; a cell of more than `lanes` gives full chunks
@@ -98,11 +99,13 @@ class NeighbourGrid:
             raise ValueError("chunks of lanes come from the serial scatter")
         self.lanes = lanes
         if lanes:
-            self.chunk_a0 = ti.field(ti.i32, self.capacity)
-            self.chunk_a1 = ti.field(ti.i32, self.capacity)
-            self.chunk_cell = ti.field(ti.i32, self.capacity)
-            self.chunk_span = ti.field(ti.i32, self.capacity)
-            self.n_chunks = ti.field(ti.i32, ())
+            self.chunk_a0 = F.scalar(ti.i32, self.capacity)
+            self.chunk_a1 = F.scalar(ti.i32, self.capacity)
+            self.chunk_cell = F.scalar(ti.i32, self.capacity)
+            self.chunk_span = F.scalar(ti.i32, self.capacity)
+            self.n_chunks = F.scalar(ti.i32, ())
+        if fields is None:
+            F.close()
         fast_kernels(self, "_build")  # rebuilt every step: past Taichi's Python launch path
 
     # ------------------------------------------------------------ functions

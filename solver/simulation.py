@@ -111,9 +111,11 @@ class Readout:
 
     def __init__(self, dim: int, n: int, real):
         self.n = n
-        self.x, self.v = ti.Vector.field(dim, real, n), ti.Vector.field(dim, real, n)
-        self.rho, self.p, self.nu_t = ti.field(real, n), ti.field(real, n), ti.field(real, n)
-        self.kind = ti.field(ti.i32, n)
+        F = backend.Fields(self, "readout")
+        self.x, self.v = F.vector(dim, real, n), F.vector(dim, real, n)
+        self.rho, self.p, self.nu_t = F.scalar(real, n), F.scalar(real, n), F.scalar(real, n)
+        self.kind = F.scalar(ti.i32, n)
+        F.close()
 
 
 def _padded(a, n, dtype):
@@ -168,12 +170,15 @@ class Simulation(LanePasses):
         # instead of 216 h^3 wins (measured at 50k fluid: 0.42 vs 0.33 M particle-steps/s)
         grid_reach = (2 if d == 3 else 1) if grid_reach is None else grid_reach
         grid_args = (d, self.box_lo, self.box_hi, self.periodic, self.h)
+        # the fields, those of a collected Simulation of the same layout where there is one (backend.Fields)
+        self.fields = F = backend.Fields(self, "simulation")
         # 2D on the CPU the pair passes can run over lanes of particles (solver/lanes.py); the grid lists the chunks
         self.lanes_capable = d == 2 and self.arch == "cpu" and grid_reach == 1
         self.fgrid = NeighbourGrid(*grid_args, self.nf, offset=0, serial_scatter=(self.arch == "cpu"),
                                    reach=grid_reach, lanes=LANES if self.lanes_capable else 0,
-                                   x_split=LANE_X_SPLIT if self.lanes_capable else 1)
-        self.wgrid = NeighbourGrid(*grid_args, self.nw, offset=self.nf, serial_scatter=True, reach=grid_reach)
+                                   x_split=LANE_X_SPLIT if self.lanes_capable else 1, fields=F)
+        self.wgrid = NeighbourGrid(*grid_args, self.nw, offset=self.nf, serial_scatter=True, reach=grid_reach,
+                                   fields=F)
         # the lanes map a chunk's fluid cells onto wall cells by cell index: the same edges, x_split to one
         assert (self.fgrid.n_axis[0] == self.fgrid.x_split * self.wgrid.n_axis[0]
                 and self.fgrid.n_axis[1:] == self.wgrid.n_axis[1:])
@@ -188,58 +193,59 @@ class Simulation(LanePasses):
         # compile-time: whether the light loops run serially (SERIAL_LIGHT_MAX_FLUID; never on a GPU)
         self.serial_light = self.arch == "cpu" and self.nf < SERIAL_LIGHT_MAX_FLUID
 
-        vec, mat = ti.types.vector(d, real), ti.types.matrix(d, d, real)
         N = self.n
         # the fields that the lane passes read a chunk at a time, LANES particles from its first (lanes.py), are
         # LANES longer (those lanes past the end are read, never used); x, v and v_n as structs of arrays, so
         # that a chunk's x (or y) components lie side by side (elsewhere arrays of structs)
         Nl = N + (LANES if self.lanes_capable else 0)
-        lane_vec = dict(n=d, dtype=real, shape=Nl, layout=ti.Layout.SOA if self.lanes_capable else ti.Layout.AOS)
+        lane_layout = ti.Layout.SOA if self.lanes_capable else ti.Layout.AOS
         # state (sorted by cell) and the next-step buffers (*_n) that _sort gathers from
-        self.x, self.x_n = ti.Vector.field(**lane_vec), vec.field(shape=N)
-        self.v, self.v_n = ti.Vector.field(**lane_vec), ti.Vector.field(**lane_vec)
-        self.rho, self.rho_n = ti.field(real, Nl), ti.field(real, N)
-        self.grad_v, self.grad_v_n = mat.field(shape=N), mat.field(shape=N)
-        self.m, self.m_n = ti.field(real, N), ti.field(real, N)
-        self.kind, self.kind_n = ti.field(ti.i32, N), ti.field(ti.i32, N)
-        self.pid, self.pid_n = ti.field(ti.i32, N), ti.field(ti.i32, N)
+        self.x, self.x_n = F.vector(d, real, Nl, lane_layout), F.vector(d, real, N)
+        self.v, self.v_n = F.vector(d, real, Nl, lane_layout), F.vector(d, real, Nl, lane_layout)
+        self.rho, self.rho_n = F.scalar(real, Nl), F.scalar(real, N)
+        self.grad_v, self.grad_v_n = F.matrix(d, d, real, N), F.matrix(d, d, real, N)
+        self.m, self.m_n = F.scalar(real, N), F.scalar(real, N)
+        self.kind, self.kind_n = F.scalar(ti.i32, N), F.scalar(ti.i32, N)
+        self.pid, self.pid_n = F.scalar(ti.i32, N), F.scalar(ti.i32, N)
         # the Verlet scheme's step n-1 (physics.md 3.7)
-        self.v_prev, self.v_prev_n = ti.Vector.field(**lane_vec), vec.field(shape=N)  # v_prev: read by the lanes
-        self.rho_prev, self.rho_prev_n = ti.field(real, N), ti.field(real, N)
+        self.v_prev = F.vector(d, real, Nl, lane_layout)  # read by the lanes
+        self.v_prev_n = F.vector(d, real, N)
+        self.rho_prev, self.rho_prev_n = F.scalar(real, N), F.scalar(real, N)
         # per-step scratch
-        self.p = ti.field(real, N)
-        self.acc = vec.field(shape=N)
-        self.acc_last = vec.field(shape=N)  # the last step's acc, carried into the sorted order (read-out only)
-        self.drho = ti.field(real, N)
-        self.drho_diff = ti.field(real, N)  # the delta-SPH part of drho (Verlet: applied lagged, see integrator.py)
-        self.xs = vec.field(shape=N)  # XSPH correction of the one-pass scheme
+        self.p = F.scalar(real, N)
+        self.acc = F.vector(d, real, N)
+        self.acc_last = F.vector(d, real, N)  # the last step's acc, carried into the sorted order (read-out only)
+        self.drho = F.scalar(real, N)
+        self.drho_diff = F.scalar(real, N)  # the delta-SPH part of drho (Verlet: applied lagged, see integrator.py)
+        self.xs = F.vector(d, real, N)  # XSPH correction of the one-pass scheme
         # the XSPH displacement velocity eps x^ of step n+1 (by the update's order), and of the current state (cell
         # order): the dbc walls' continuity sees the velocity the fluid moves with (_wall_cell_state)
-        self.xs_n, self.xs_g = vec.field(shape=N), vec.field(shape=N)
-        self.nu_t = ti.field(real, Nl)
-        self.tau_r2 = mat.field(shape=Nl)  # T / rho^2 of the SPS stress (present)
-        self.p_r2 = ti.field(real, Nl)  # p / rho^2
-        self.inv_rho = ti.field(real, Nl)  # 1 / rho
-        self.v_ghost = vec.field(shape=N)
-        self.lost_flag = ti.field(ti.i32, max(self.nf, 1))  # load order: 1 for a particle lost before the load
+        self.xs_n, self.xs_g = F.vector(d, real, N), F.vector(d, real, N)
+        self.nu_t = F.scalar(real, Nl)
+        self.tau_r2 = F.matrix(d, d, real, Nl)  # T / rho^2 of the SPS stress (present)
+        self.p_r2 = F.scalar(real, Nl)  # p / rho^2
+        self.inv_rho = F.scalar(real, Nl)  # 1 / rho
+        self.v_ghost = F.vector(d, real, N)
+        self.lost_flag = F.scalar(ti.i32, max(self.nf, 1))  # load order: 1 for a particle lost before the load
         # the reductions, written by the kernel that computes them straight into this array (a kernel's
         # ndarray argument): a field's to_numpy() is one more parallel task, about 0.2 ms a read
         self.stats = np.zeros(N_STATS, np.float64 if real == ti.f64 else np.float32)
         # one 0-D field per reduction: Taichi keeps an atomic on a 0-D field in thread-local storage, while
         # atomics on slots of one vector field contend across threads
-        self.red = {k: ti.field(real, ()) for k in range(N_STATS)}
-        self.wall_wet = ti.field(ti.i32, self.wgrid.n_cells)  # 1 where a wall cell had fluid near last prepass
-        self.wall_cells = ti.field(ti.i32, max(self.nw, 1))  # the non-empty wall cells (built once)
+        self.red = {k: F.scalar(real, ()) for k in range(N_STATS)}
+        self.wall_wet = F.scalar(ti.i32, self.wgrid.n_cells)  # 1 where a wall cell had fluid near last prepass
+        self.wall_cells = F.scalar(ti.i32, max(self.nw, 1))  # the non-empty wall cells (built once)
         self.n_wall_cells = 0
         self._sps_clear = True  # nu_t and T / rho^2 of the fluid are all 0 (see _prepass)
         # bounding box of the fluid, one 0-D field per axis and side (thread-local atomics, see red)
-        self.fluid_lo = [ti.field(real, ()) for _ in range(d)]
-        self.fluid_hi = [ti.field(real, ()) for _ in range(d)]
+        self.fluid_lo = [F.scalar(real, ()) for _ in range(d)]
+        self.fluid_hi = [F.scalar(real, ()) for _ in range(d)]
         self._readout = None  # readout()'s fields, made at the first call
         self._coeff_key, self._coeff = None, None  # _coefficients()' cache
         # the log-law wall stress at an open channel's bed (scene.bed: log_law), or None
         self.wall_fn = (wfn.WallFunction(self, wfn.bed_area(scene), scene.info.get("bed_roughness", 0.0))
                         if scene.info.get("bed") == "log_law" else None)
+        F.close()
 
         self.t = 0.0
         self.step_count = 0

@@ -175,7 +175,7 @@ class WallFunction:
         self.layers = spread_layers(self.h, self.dx)
         self.delta = self.layers * self.dx
         self.serial = sim.serial_light
-        self.red = [ti.field(sim.real, ()) for _ in range(N_RED)]
+        self.red = [sim.fields.scalar(sim.real, ()) for _ in range(N_RED)]  # the Simulation's (backend.Fields)
         self.out = np.zeros(N_RED, np.float64 if sim.real == ti.f64 else np.float32)
 
     def apply(self, sim) -> None:
