@@ -31,7 +31,7 @@ from . import kernel as K
 from . import terms
 from .passes import (A_MAX, CHECKSUM, FORCE_SLOTS, N_IN_WALL, N_OUT, NEXT_SLOTS, NU_MAX, ONE_PASS, RHO_COMP, P_DELTA, P_DIVV, P_VISC,
                      P_WALL, P_WALL_IE, P_XSPH, Q_DIVV, Q_VISC, Q_WALL, R_DIVV, R_VISC, R_WALL, RHO_ERR, V_MAX, WALL_DEPTH, WITH_DELTA,
-                     WITH_GRAD, WITH_SPS, WITH_XSPH)
+                     WITH_FORCES, WITH_GRAD, WITH_SPS, WITH_XSPH)
 from .scene import WALL
 from .terms import ETA2
 
@@ -138,19 +138,18 @@ class LanePasses:
 
     @ti.func
     def _lane_store_matrix(self, a0, a1, f: ti.template(), Mxx, Mxy, Myx, Myy):
-        """f[a] = [[Mxx, Mxy], [Myx, Myy]] of each lane a in [a0, a1)."""
+        """f[a] = [[Mxx, Mxy], [Myx, Myy]] of each lane a in [a0, a1), an entry at a time."""
+        self._lane_store_entry(a0, a1, f, 0, 0, Mxx)
+        self._lane_store_entry(a0, a1, f, 0, 1, Mxy)
+        self._lane_store_entry(a0, a1, f, 1, 0, Myx)
+        self._lane_store_entry(a0, a1, f, 1, 1, Myy)
+
+    @ti.func
+    def _lane_store_entry(self, a0, a1, f: ti.template(), i: ti.template(), j: ti.template(), M):
+        """f[a][i, j] = M of each lane a in [a0, a1)."""
         for l in ti.static(range(LANES)):
             if a0 + l < a1:
-                f[a0 + l][0, 0] = Mxx[l]
-        for l in ti.static(range(LANES)):
-            if a0 + l < a1:
-                f[a0 + l][0, 1] = Mxy[l]
-        for l in ti.static(range(LANES)):
-            if a0 + l < a1:
-                f[a0 + l][1, 0] = Myx[l]
-        for l in ti.static(range(LANES)):
-            if a0 + l < a1:
-                f[a0 + l][1, 1] = Myy[l]
+                f[a0 + l][i, j] = M[l]
 
     @ti.func
     def _chunk_cells(self, gi: ti.template(), cc, span):
@@ -185,6 +184,80 @@ class LanePasses:
         self._update_lanes_k(dt, eps_xsph, delta_coeff,
                              (WITH_XSPH if eps_xsph != 0.0 else 0) | (WITH_DELTA if delta_coeff != 0.0 else 0), stats)
 
+    @ti.func
+    def _neighbour_v(self, gi: ti.template(), vel: ti.template(), b):
+        """The velocity of neighbour b in continuity: vel[b] for the fluid (gi 0), a wall's own v (3.6)."""
+        if ti.static(gi == 0):
+            return vel[b]
+        else:
+            return self.v[b]
+
+    @ti.func
+    def _lane_sums(self, cc, span, xx, xy, vx, vy, vel: ti.template(), rho_a, pa_r2, inv_rho_a, T: ti.template(),
+                   nu, dc, on: ti.template()):
+        """Simulation._pair_sums over a chunk's lanes (the same terms, bits of on and order): the pair forces'
+        sum ap (pressure + viscous) and the viscous part av alone (WITH_FORCES; the SPS stress, T = T_a/rho_a^2
+        as (xx, xy, yy), with WITH_SPS), D, D_diff, the fluid's share of ap and D, grad v and the XSPH sum.
+        One sum of pressure and viscous forces, not a pressure sum and a viscous sum added after the loop: with
+        the latter LLVM left the loop about 4 x slower at 40k fluid particles."""
+        m_b = ti.static(self.mass)
+        rho_h_grad = ti.static(self.rho_h_grad)
+        zero = rho_a * 0.0
+        apx, apy, avx, avy, D, D_diff = zero, zero, zero, zero, zero, zero
+        apfx, apfy, D_f = zero, zero, zero  # the fluid's share of the pressure and continuity sums
+        Gxx, Gxy, Gyx, Gyy = zero, zero, zero, zero
+        xsx, xsy = zero, zero
+        for gi, grid in ti.static(self.grids):  # 0: fluid neighbours, 1: wall neighbours
+            gc, gspan = self._chunk_cells(gi, cc, span)
+            for s in range(grid.n_segments):
+                b0, b1 = grid.segment_span(gc, gspan, s)
+                for b in range(b0, b1):
+                    dx, dy, r2, q, F, inv_r2e = self._lane_pair(grid, xx, xy, b)
+                    g = (F * dx, F * dy)  # grad_a W_ab = F r_ab
+                    inv_rho_b = self.inv_rho[b]
+                    vb = self._neighbour_v(gi, vel, b)
+                    dvx, dvy = vx - vb[0], vy - vb[1]  # v_ab
+                    if ti.static(on & WITH_FORCES):
+                        px, py = terms.pressure(m_b, pa_r2, self.p_r2[b], g)
+                        apx += px
+                        apy += py
+                    D += terms.continuity(m_b, (dvx, dvy), g)
+                    noslip = 1.0
+                    if ti.static(gi == 1):  # no-slip walls: the ghost velocity; free-slip: left out (3.6)
+                        noslip = ti.select(self.kind[b] == WALL, 1.0, 0.0)
+                        vg = self.v_ghost[b]
+                        dvx, dvy = vx - vg[0], vy - vg[1]
+                    v_ab = (dvx, dvy)
+                    if ti.static(on & WITH_FORCES):
+                        lx, ly = terms.laminar(noslip * m_b, nu, inv_rho_a + inv_rho_b, F * r2, inv_r2e, v_ab)
+                        apx += lx
+                        apy += ly
+                        avx += lx
+                        avy += ly
+                    if ti.static(on & WITH_SPS):
+                        sx, sy = terms.sps_stress(m_b, ((T[0], T[1]), (T[1], T[2])), self.tau_r2[b], g)
+                        apx += sx
+                        apy += sy
+                        avx += sx
+                        avy += sy
+                    if ti.static(on & WITH_GRAD):  # walls: no-slip only
+                        Gm = terms.velocity_gradient(noslip * m_b * inv_rho_b, v_ab, g)
+                        Gxx += Gm[0][0]
+                        Gxy += Gm[0][1]
+                        Gyx += Gm[1][0]
+                        Gyy += Gm[1][1]
+                    if ti.static(gi == 0 and (on & WITH_XSPH)):
+                        X = terms.xsph(m_b, rho_a, self.rho[b], K.w(q, self.w_norm), (-v_ab[0], -v_ab[1]))
+                        xsx += X[0]
+                        xsy += X[1]
+                    if ti.static(gi == 0 and (on & WITH_DELTA)):  # fluid-fluid pairs only (4.2)
+                        rho_h = rho_h_grad[0] * dx + rho_h_grad[1] * dy
+                        D_diff += terms.density_diffusion(m_b * inv_rho_b, rho_a - self.rho[b], rho_h, F * r2,
+                                                          inv_r2e, dc)
+            if ti.static(gi == 0):
+                apfx, apfy, D_f = apx - avx, apy - avy, D
+        return apx, apy, avx, avy, D, D_diff, apfx, apfy, D_f, Gxx, Gxy, Gyx, Gyy, xsx, xsy
+
     @ti.kernel
     def _forces_lanes_k(self, nu_m: float, div_v: ti.i32, eps_xsph: float, delta_coeff: float,
                         one_pass: ti.template(), stats: ti.types.ndarray()):
@@ -193,7 +266,6 @@ class LanePasses:
         XSPH (physics.md 2); SPS where one_pass has WITH_SPS; the audit's powers (3.4.2)."""
         # compile-time constants (see Simulation._forces); every particle carries rho0 dx^d (scene.py)
         m_b = ti.static(self.mass)
-        rho_h_grad = ti.static(self.rho_h_grad)
         self._reset_stats(FORCE_SLOTS)
         for t in range(self.fgrid.n_chunks[None]):
             nu, dv, eps, dc = nu_m, div_v, eps_xsph, delta_coeff  # loop-local copies (see Simulation._forces)
@@ -203,66 +275,16 @@ class LanePasses:
             vx, vy = self._lane_load_vec(a0, a1, self.v)
             rho_a = self._lane_load(a0, a1, self.rho)
             pa_r2, inv_rho_a = self._lane_load(a0, a1, self.p_r2), self._lane_load(a0, a1, self.inv_rho)
-            zero = rho_a * 0.0
             # T_a / rho_a^2, symmetric (T = 2 rho nu_t S, terms.smagorinsky): three components
-            Txx, Txy, Tyy = zero, zero, zero
+            Txx, Txy, Tyy = rho_a * 0.0, rho_a * 0.0, rho_a * 0.0
             if ti.static(one_pass & WITH_SPS):
                 for l in ti.static(range(LANES)):
                     T = self.tau_r2[a0 + l]
                     Txx[l], Txy[l], Tyy[l] = T[0, 0], T[0, 1], T[1, 1]
-            # apx, apy: the pair forces' sum (pressure + viscous); avx, avy: the viscous part alone, for the audit
-            # (one sum of both, not a pressure sum and a viscous sum added after the loop: with the latter LLVM
-            # left this loop about 4 x slower at 40k fluid particles)
-            apx, apy, avx, avy, D, D_diff = zero, zero, zero, zero, zero, zero
-            apfx, apfy, D_f = zero, zero, zero  # the fluid's share of the pressure and continuity sums
-            Gxx, Gxy, Gyx, Gyy = zero, zero, zero, zero
-            xsx, xsy = zero, zero
-            for gi, grid in ti.static(self.grids):  # 0: fluid neighbours, 1: wall neighbours
-                gc, gspan = self._chunk_cells(gi, cc, span)
-                for s in range(grid.n_segments):
-                    b0, b1 = grid.segment_span(gc, gspan, s)
-                    for b in range(b0, b1):
-                        dx, dy, r2, q, F, inv_r2e = self._lane_pair(grid, xx, xy, b)
-                        g = (F * dx, F * dy)  # grad_a W_ab = F r_ab
-                        vb, inv_rho_b = self.v[b], self.inv_rho[b]
-                        dvx, dvy = vx - vb[0], vy - vb[1]  # v_ab; walls: their own velocity (3.6)
-                        px, py = terms.pressure(m_b, pa_r2, self.p_r2[b], g)
-                        apx += px
-                        apy += py
-                        D += terms.continuity(m_b, (dvx, dvy), g)
-                        noslip = 1.0
-                        if ti.static(gi == 1):  # no-slip walls: the ghost velocity; free-slip: left out (3.6)
-                            noslip = ti.select(self.kind[b] == WALL, 1.0, 0.0)
-                            vg = self.v_ghost[b]
-                            dvx, dvy = vx - vg[0], vy - vg[1]
-                        v_ab = (dvx, dvy)
-                        lx, ly = terms.laminar(noslip * m_b, nu, inv_rho_a + inv_rho_b, F * r2, inv_r2e, v_ab)
-                        apx += lx
-                        apy += ly
-                        avx += lx
-                        avy += ly
-                        if ti.static(one_pass & WITH_SPS):
-                            sx, sy = terms.sps_stress(m_b, ((Txx, Txy), (Txy, Tyy)), self.tau_r2[b], g)
-                            apx += sx
-                            apy += sy
-                            avx += sx
-                            avy += sy
-                        if ti.static(one_pass & WITH_GRAD):  # walls: no-slip only
-                            Gm = terms.velocity_gradient(noslip * m_b * inv_rho_b, v_ab, g)
-                            Gxx += Gm[0][0]
-                            Gxy += Gm[0][1]
-                            Gyx += Gm[1][0]
-                            Gyy += Gm[1][1]
-                        if ti.static(gi == 0 and (one_pass & WITH_XSPH)):
-                            X = terms.xsph(m_b, rho_a, self.rho[b], K.w(q, self.w_norm), (-v_ab[0], -v_ab[1]))
-                            xsx += X[0]
-                            xsy += X[1]
-                        if ti.static(gi == 0 and (one_pass & WITH_DELTA)):  # fluid-fluid pairs only (4.2)
-                            rho_h = rho_h_grad[0] * dx + rho_h_grad[1] * dy
-                            D_diff += terms.density_diffusion(m_b * inv_rho_b, rho_a - self.rho[b], rho_h, F * r2,
-                                                              inv_r2e, dc)
-                if ti.static(gi == 0):
-                    apfx, apfy, D_f = apx - avx, apy - avy, D
+            apx, apy, avx, avy, D, D_diff, apfx, apfy, D_f, Gxx, Gxy, Gyx, Gyy, xsx, xsy = self._lane_sums(
+                cc, span, xx, xy, vx, vy, self.v, rho_a, pa_r2, inv_rho_a, (Txx, Txy, Tyy), nu, dc,
+                WITH_FORCES | one_pass)
+            zero = rho_a * 0.0
             adx, ady = zero, zero
             if dv != 0:
                 adx, ady = terms.div_v_term((vx, vy), D, inv_rho_a)
@@ -318,7 +340,6 @@ class LanePasses:
         """Simulation._update over lanes: v^{n+1}, rho^{n+1} = rho^n + dt D(r^n, v^{n+1}) (+ delta-SPH), grad v,
         XSPH and r^{n+1} (physics.md 3.3, 3.5, 3.7, 4.2), with the audit's powers (3.4.2)."""
         m_b = ti.static(self.mass)  # compile-time constant: every particle carries rho0 dx^d (scene.py)
-        rho_h_grad = ti.static(self.rho_h_grad)
         self._reset_next_checks()
         self._reset_stats((P_WALL_IE, P_DELTA, P_XSPH))
         self._kick(dt)
@@ -330,46 +351,8 @@ class LanePasses:
             vx, vy = self._lane_load_vec(a0, a1, self.v_n)  # v^{n+1}
             rho_a = self._lane_load(a0, a1, self.rho)
             pa_r2 = self._lane_load(a0, a1, self.p_r2)
-            zero = rho_a * 0.0
-            D, D_f, D_diff = zero, zero, zero
-            Gxx, Gxy, Gyx, Gyy = zero, zero, zero, zero
-            xsx, xsy = zero, zero
-            for gi, grid in ti.static(self.grids):  # 0: fluid neighbours, 1: wall neighbours
-                gc, gspan = self._chunk_cells(gi, cc, span)
-                for s in range(grid.n_segments):
-                    b0, b1 = grid.segment_span(gc, gspan, s)
-                    for b in range(b0, b1):
-                        dx, dy, r2, q, F, inv_r2e = self._lane_pair(grid, xx, xy, b)
-                        g = (F * dx, F * dy)  # grad_a W_ab = F r_ab
-                        Vb = m_b * self.inv_rho[b]
-                        if ti.static(gi == 0):
-                            vb1 = self.v_n[b]
-                            v_ab = (vx - vb1[0], vy - vb1[1])
-                            D += terms.continuity(m_b, v_ab, g)  # with v^{n+1} (3.3, 3.7)
-                            Gm = terms.velocity_gradient(Vb, v_ab, g)
-                            Gxx += Gm[0][0]
-                            Gxy += Gm[0][1]
-                            Gyx += Gm[1][0]
-                            Gyy += Gm[1][1]
-                            if ti.static(on & WITH_XSPH):
-                                X = terms.xsph(m_b, rho_a, self.rho[b], K.w(q, self.w_norm), (-v_ab[0], -v_ab[1]))
-                                xsx += X[0]
-                                xsy += X[1]
-                            if ti.static(on & WITH_DELTA):  # delta-SPH, fluid-fluid pairs only (4.2)
-                                rho_h = rho_h_grad[0] * dx + rho_h_grad[1] * dy
-                                D_diff += terms.density_diffusion(Vb, rho_a - self.rho[b], rho_h, F * r2, inv_r2e, dc)
-                        else:
-                            vw = self.v[b]  # the wall's own velocity in continuity (3.6)
-                            D += terms.continuity(m_b, (vx - vw[0], vy - vw[1]), g)
-                            vg = self.v_ghost[b]  # no-slip: the ghost velocity; free-slip: zero gradient
-                            Gm = terms.velocity_gradient(ti.select(self.kind[b] == WALL, Vb, 0.0),
-                                                         (vx - vg[0], vy - vg[1]), g)
-                            Gxx += Gm[0][0]
-                            Gxy += Gm[0][1]
-                            Gyx += Gm[1][0]
-                            Gyy += Gm[1][1]
-                if ti.static(gi == 0):
-                    D_f = D
+            _, _, _, _, D, D_diff, _, _, D_f, Gxx, Gxy, Gyx, Gyy, xsx, xsy = self._lane_sums(
+                cc, span, xx, xy, vx, vy, self.v_n, rho_a, pa_r2, rho_a * 0.0, (), 0.0, dc, WITH_GRAD | on)
             rho1 = rho_a + dt_ * (D + D_diff)
             x1x, x1y = self._lane_wrap(xx + dt_ * (vx + eps * xsx), xy + dt_ * (vy + eps * xsy))
             self._lane_store(a0, a1, self.drho, D + D_diff)  # the density rate applied (overwrites _forces')

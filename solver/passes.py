@@ -6,6 +6,8 @@ from .schema import WALL_MODELS
 # its extra terms it sums; WITH_SPS: the SPS stress is on (the lane pass compiles it in or out, the pass
 # over particles tests use_sps at run time)
 ONE_PASS, WITH_GRAD, WITH_XSPH, WITH_DELTA, WITH_SPS = 1, 2, 4, 8, 16
+# the pass over particles' shared pair sum (Simulation._pair_sums): the forces too, not only the kinematic sums
+WITH_FORCES = 32
 
 # slots of the reduction vector `stats`:
 # the time step's maxima (force pass) and the divergence checks of the update

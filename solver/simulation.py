@@ -57,7 +57,7 @@ from .params import Params
 from .passes import (A_MAX, ADAMI, CHECKSUM, booked_work, DBC, DE_STORED, DE_STORED_XSPH, FORCE_SLOTS, N_IN_WALL, NEXT_SLOTS, RHO_COMP, N_OUT, N_STATS, NU_MAX, ONE_PASS,
                      P_DELTA, P_DIVV, P_VISC, P_WALL, P_WALL_IE, P_XSPH, Q_DIVV, Q_VISC, Q_WALL, R_DIVV, R_VISC, R_WALL,
                      RHO_ERR, RHO_WALL_ERR,
-                     V_MAX, WALL_CODE, WALL_DEPTH, WITH_DELTA, WITH_GRAD, WITH_XSPH)
+                     V_MAX, WALL_CODE, WALL_DEPTH, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_XSPH)
 from .scene import FLUID, LOST, WALL, Scene
 from .terms import ETA2
 
@@ -186,7 +186,7 @@ class Simulation(LanePasses):
         # ... and do from LANES_MIN_FLUID fluid particles on
         self.lanes = self.lanes_capable and self.nf >= LANES_MIN_FLUID
         # the kernels of a step, launched past Taichi's Python launch path (backend.FastKernel)
-        backend.fast_kernels(self, "_forces", "_update", "_advance_verlet", "_gather", "_sps_k", "_walls_k",
+        backend.fast_kernels(self, "_forces", "_update_k", "_advance_verlet", "_gather", "_sps_k", "_walls_k",
                              *(("_forces_lanes_k", "_update_lanes_k") if self.lanes_capable else ()))
         self.choose_passes()
         self.n_workers = backend.threads() or (os.cpu_count() or 1) if self.arch == "cpu" else 1
@@ -603,6 +603,66 @@ class Simulation(LanePasses):
                                         ti.static(self.w_norm / self.h), ti.static(ETA2 * self.h * self.h))
         return r_ab, r2, q, F, inv_r2e
 
+    @ti.func
+    def _pair_sums(self, xa, va, vel: ti.template(), rho_a, pa_r2, inv_rho_a, Ta_r2, nu, sps, dc,
+                   on: ti.template()):
+        """Particle a's sums over its fluid and wall neighbours, the terms chosen at compile time by the bits of
+        on: WITH_FORCES the pressure force ap and the viscous one av (laminar, + SPS where sps != 0; physics.md
+        3.4); always the continuity rate D (3.3); WITH_GRAD grad v (3.5); WITH_XSPH the XSPH sum (2);
+        WITH_DELTA the delta-SPH rate (4.2, fluid pairs only, as DualSPHysics). Fluid neighbours move with vel
+        (v or v_n); walls enter continuity with their own velocity and the viscous terms and grad v with their
+        ghost velocity, no-slip walls only (3.6). Also the fluid's share of ap and D (the rest is the walls')."""
+        # compile-time constants (ti.static): kernel-scope locals of a multi-loop kernel would be
+        # global temporaries, re-read from memory in every pair (measured: forces 14.2 ms -> 8.7 ms)
+        support2 = ti.static((K.SUPPORT * self.h) ** 2)
+        tiny2 = ti.static(1e-12 * self.h * self.h)
+        m = ti.static(self.mass)  # every particle carries rho0 dx^d (scene.py)
+        ap = ti.Vector.zero(float, self.dim)  # pressure
+        av = ti.Vector.zero(float, self.dim)  # viscous: laminar + SPS
+        D, D_diff = 0.0, 0.0
+        G = ti.Matrix.zero(float, self.dim, self.dim)
+        xs = ti.Vector.zero(float, self.dim)
+        ap_f, D_f = ap, D
+        for gi, grid in ti.static(self.grids):  # 0: fluid neighbours, 1: wall neighbours
+            c = grid.cell_coord(xa)
+            for s in range(grid.n_segments):
+                b0, b1 = grid.segment(c, s)
+                for b in range(b0, b1):
+                    r_ab, r2, q, F, inv_r2e = self._pair_geometry(grid, xa, b)
+                    if tiny2 < r2 < support2:
+                        gW = F * r_ab
+                        if ti.static(on & WITH_FORCES):
+                            ap += terms.pressure(m, pa_r2, self.p_r2[b], gW)
+                        if ti.static(gi == 0):
+                            v_ab = va - vel[b]
+                            D += terms.continuity(m, v_ab, gW)
+                            if ti.static(on & WITH_FORCES):
+                                av += terms.laminar(m, nu, inv_rho_a + self.inv_rho[b], F * r2, inv_r2e, v_ab)
+                                if sps != 0:
+                                    av += terms.sps_stress(m, Ta_r2, self.tau_r2[b], gW)
+                            if ti.static(on & WITH_GRAD):
+                                G += terms.velocity_gradient(m * self.inv_rho[b], v_ab, gW)
+                            if ti.static(on & WITH_XSPH):
+                                xs += terms.xsph(m, rho_a, self.rho[b], K.w(q, self.w_norm), -v_ab)
+                            if ti.static(on & WITH_DELTA):
+                                D_diff += terms.density_diffusion(m * self.inv_rho[b], rho_a - self.rho[b],
+                                                                  ti.Vector(self.rho_h_grad).dot(r_ab), F * r2,
+                                                                  inv_r2e, dc)
+                        else:
+                            D += terms.continuity(m, va - self.v[b], gW)  # the wall's own velocity (3.6)
+                            if self.kind[b] == WALL:  # no-slip: the ghost velocity; free-slip walls stay out
+                                v_ag = va - self.v_ghost[b]
+                                if ti.static(on & WITH_FORCES):
+                                    av += terms.laminar(m, nu, inv_rho_a + self.inv_rho[b], F * r2, inv_r2e, v_ag)
+                                if ti.static(on & WITH_GRAD):
+                                    G += terms.velocity_gradient(m * self.inv_rho[b], v_ag, gW)
+                            if ti.static(on & WITH_FORCES):
+                                if sps != 0:
+                                    av += terms.sps_stress(m, Ta_r2, self.tau_r2[b], gW)  # T of a wall: 0
+            if ti.static(gi == 0):
+                ap_f, D_f = ap, D
+        return ap, av, D, D_diff, G, xs, ap_f, D_f
+
     @ti.kernel
     def _forces(self, nu_m: float, use_sps: ti.i32, div_v: ti.i32, eps_xsph: float, delta_coeff: float,
                 one_pass: ti.template(), stats: ti.types.ndarray()):
@@ -610,61 +670,17 @@ class Simulation(LanePasses):
         (3.6). one_pass (Verlet, 3.7; bits ONE_PASS | WITH_GRAD | WITH_XSPH | WITH_DELTA, compile-time so that
         the pair loop carries only the terms in use): also D^n with delta-SPH (3.3, 4.2), grad v^n (3.5), XSPH.
         The audit's powers (3.4.2) from the terms' separate sums: pressure ap, viscous av."""
-        # compile-time constants (ti.static): kernel-scope locals of a multi-loop kernel would be
-        # global temporaries, re-read from memory in every pair (measured: forces 14.2 ms -> 8.7 ms)
-        support2 = ti.static((K.SUPPORT * self.h) ** 2)
-        tiny2 = ti.static(1e-12 * self.h * self.h)
-        m = ti.static(self.mass)  # every particle carries rho0 dx^d (scene.py)
+        m = ti.static(self.mass)
         self._reset_stats(FORCE_SLOTS)
         for a in range(self.fgrid.n_active[None]):
             # kernel arguments copied into loop-local values, so the pair loop keeps them in registers
             # (read from the argument buffer in every pair otherwise: forces 14.2 ms -> 8.7 ms at 40k)
             nu, sps, dv, eps, dc = nu_m, use_sps, div_v, eps_xsph, delta_coeff
-            xa, va, rho_a = self.x[a], self.v[a], self.rho[a]
-            pa_r2, inv_rho_a, Ta_r2 = self.p_r2[a], self.inv_rho[a], self.tau_r2[a]
-            ap = ti.Vector.zero(float, self.dim)  # pressure
-            av = ti.Vector.zero(float, self.dim)  # viscous: laminar + SPS
-            D, D_diff = 0.0, 0.0
-            G = ti.Matrix.zero(float, self.dim, self.dim)
-            xs = ti.Vector.zero(float, self.dim)
-            ca = self.fgrid.cell_coord(xa)
-            for s in range(self.fgrid.n_segments):  # fluid neighbours
-                b0, b1 = self.fgrid.segment(ca, s)
-                for b in range(b0, b1):
-                    r_ab, r2, q, F, inv_r2e = self._pair_geometry(self.fgrid, xa, b)
-                    if tiny2 < r2 < support2:
-                        gW = F * r_ab
-                        v_ab = va - self.v[b]
-                        ap += terms.pressure(m, pa_r2, self.p_r2[b], gW)
-                        D += terms.continuity(m, v_ab, gW)
-                        av += terms.laminar(m, nu, inv_rho_a + self.inv_rho[b], F * r2, inv_r2e, v_ab)
-                        if sps != 0:
-                            av += terms.sps_stress(m, Ta_r2, self.tau_r2[b], gW)
-                        if ti.static(one_pass & WITH_GRAD):
-                            G += terms.velocity_gradient(m * self.inv_rho[b], v_ab, gW)
-                        if ti.static(one_pass & WITH_XSPH):
-                            xs += terms.xsph(m, rho_a, self.rho[b], K.w(q, self.w_norm), -v_ab)
-                        if ti.static(one_pass & WITH_DELTA):  # fluid-fluid pairs only (as DualSPHysics)
-                            D_diff += terms.density_diffusion(m * self.inv_rho[b], rho_a - self.rho[b],
-                                                              ti.Vector(self.rho_h_grad).dot(r_ab), F * r2, inv_r2e, dc)
-            ap_f, D_f = ap, D  # the fluid's share; what the walls add to these is theirs
-            cw = self.wgrid.cell_coord(xa)
-            for s in range(self.wgrid.n_segments):  # wall neighbours (physics.md 3.6)
-                b0, b1 = self.wgrid.segment(cw, s)
-                for b in range(b0, b1):
-                    r_ab, r2, q, F, inv_r2e = self._pair_geometry(self.wgrid, xa, b)
-                    if tiny2 < r2 < support2:
-                        gW = F * r_ab
-                        # wall particles as neighbours, carrying the wall's own velocity (3.6)
-                        ap += terms.pressure(m, pa_r2, self.p_r2[b], gW)
-                        D += terms.continuity(m, va - self.v[b], gW)
-                        if self.kind[b] == WALL:  # no-slip: the ghost velocity; free-slip walls stay out (3.6)
-                            v_ag = va - self.v_ghost[b]
-                            av += terms.laminar(m, nu, inv_rho_a + self.inv_rho[b], F * r2, inv_r2e, v_ag)
-                            if ti.static(one_pass & WITH_GRAD):
-                                G += terms.velocity_gradient(m * self.inv_rho[b], v_ag, gW)
-                        if sps != 0:
-                            av += terms.sps_stress(m, Ta_r2, self.tau_r2[b], gW)  # T of a wall: 0
+            va, inv_rho_a = self.v[a], self.inv_rho[a]
+            ap, av, D, D_diff, G, xs, ap_f, D_f = self._pair_sums(
+                self.x[a], va, self.v, self.rho[a], self.p_r2[a], inv_rho_a, self.tau_r2[a], nu, sps, dc,
+                WITH_FORCES | one_pass)
+            pa_r2 = self.p_r2[a]
             a_div = ti.Vector.zero(float, self.dim)
             if dv != 0:
                 a_div = terms.div_v_term(va, D, inv_rho_a)
@@ -699,12 +715,17 @@ class Simulation(LanePasses):
                 self.red[P_XSPH][None] += terms.power(m, eps * xs, -ti.Vector(self.body))
         self._pack_stats(FORCE_SLOTS, stats)
 
+    def _update(self, dt, eps_xsph, delta_coeff, stats):
+        """_update_k; XSPH and delta-SPH on or off become its compile-time options (as in the lane pass)."""
+        self._update_k(dt, eps_xsph, delta_coeff,
+                       WITH_GRAD | (WITH_XSPH if eps_xsph != 0.0 else 0) | (WITH_DELTA if delta_coeff != 0.0 else 0),
+                       stats)
+
     @ti.kernel
-    def _update(self, dt: float, eps_xsph: float, delta_coeff: float, stats: ti.types.ndarray()):
+    def _update_k(self, dt: float, eps_xsph: float, delta_coeff: float, on: ti.template(),
+                  stats: ti.types.ndarray()):
         """v^{n+1}, rho^{n+1} with the new velocity (+ delta-SPH diffusion), grad v, XSPH and r^{n+1}
         (physics.md 3.3, 3.5, 3.7, 4.2), with the audit's internal-energy and XSPH powers (3.4.2)."""
-        support2 = ti.static((K.SUPPORT * self.h) ** 2)  # compile-time constants (see _forces)
-        tiny2 = ti.static(1e-12 * self.h * self.h)
         m = ti.static(self.mass)
         self._reset_next_checks()
         self._reset_stats((P_WALL_IE, P_DELTA, P_XSPH))
@@ -713,35 +734,8 @@ class Simulation(LanePasses):
             dt_, eps, dc = dt, eps_xsph, delta_coeff  # loop-local copies of the arguments (see _forces)
             xa, rho_a, pa_r2 = self.x[a], self.rho[a], self.p_r2[a]
             va1 = self.v_n[a]
-            D, D_diff = 0.0, 0.0
-            G = ti.Matrix.zero(float, self.dim, self.dim)
-            xs = ti.Vector.zero(float, self.dim)
-            ca = self.fgrid.cell_coord(xa)
-            for s in range(self.fgrid.n_segments):  # fluid neighbours
-                b0, b1 = self.fgrid.segment(ca, s)
-                for b in range(b0, b1):
-                    r_ab, r2, q, F, inv_r2e = self._pair_geometry(self.fgrid, xa, b)
-                    if tiny2 < r2 < support2:
-                        gW = F * r_ab
-                        v_ab = va1 - self.v_n[b]
-                        D += terms.continuity(m, v_ab, gW)
-                        G += terms.velocity_gradient(m * self.inv_rho[b], v_ab, gW)
-                        if eps != 0.0:
-                            xs += terms.xsph(m, rho_a, self.rho[b], K.w(q, self.w_norm), -v_ab)
-                        if dc != 0.0:  # fluid-fluid pairs only (as DualSPHysics)
-                            D_diff += terms.density_diffusion(m * self.inv_rho[b], rho_a - self.rho[b],
-                                                              ti.Vector(self.rho_h_grad).dot(r_ab), F * r2, inv_r2e, dc)
-            D_f = D
-            cw = self.wgrid.cell_coord(xa)
-            for s in range(self.wgrid.n_segments):  # wall neighbours (physics.md 3.6)
-                b0, b1 = self.wgrid.segment(cw, s)
-                for b in range(b0, b1):
-                    r_ab, r2, q, F, inv_r2e = self._pair_geometry(self.wgrid, xa, b)
-                    if tiny2 < r2 < support2:
-                        gW = F * r_ab
-                        D += terms.continuity(m, va1 - self.v[b], gW)  # the wall's own velocity
-                        if self.kind[b] == WALL:  # no-slip: ghost velocity; slip: zero gradient
-                            G += terms.velocity_gradient(m * self.inv_rho[b], va1 - self.v_ghost[b], gW)
+            _, _, D, D_diff, G, xs, _, D_f = self._pair_sums(xa, va1, self.v_n, rho_a, pa_r2, 0.0, self.tau_r2[a],
+                                                             0.0, 0, dc, on)
             rho1 = rho_a + dt_ * (D + D_diff)
             self.drho[a] = D + D_diff  # the density rate applied (overwrites _forces' kinematic one)
             x1 = self.fgrid.wrap(xa + dt_ * (va1 + eps * xs))
