@@ -31,7 +31,7 @@ from . import kernel as K
 from . import terms
 from .passes import (A_MAX, CHECKSUM, FORCE_SLOTS, N_IN_WALL, N_OUT, NEXT_SLOTS, NU_MAX, ONE_PASS, RHO_COMP, P_DELTA, P_DIVV, P_VISC,
                      P_WALL, P_WALL_IE, P_XSPH, Q_DIVV, Q_VISC, Q_WALL, R_DIVV, R_VISC, R_WALL, RHO_ERR, V_MAX, WALL_DEPTH, WITH_DELTA,
-                     WITH_FORCES, WITH_GRAD, WITH_SPS, WITH_XSPH)
+                     WITH_FORCES, WITH_GRAD, WITH_SPS, WITH_XSPH, ONLY_INVISCID, ONLY_VISCOUS)
 from .scene import WALL
 from .terms import ETA2
 
@@ -217,46 +217,65 @@ class LanePasses:
                     inv_rho_b = self.inv_rho[b]
                     vb = self._neighbour_v(gi, vel, b)
                     dvx, dvy = vx - vb[0], vy - vb[1]  # v_ab
-                    if ti.static(on & WITH_FORCES):
+                    if ti.static(on & WITH_FORCES and not on & ONLY_VISCOUS):
                         px, py = terms.pressure(m_b, pa_r2, self.p_r2[b], g)
                         apx += px
                         apy += py
-                    D += terms.continuity(m_b, (dvx, dvy), g)
+                    if ti.static(not on & ONLY_VISCOUS):
+                        D += terms.continuity(m_b, (dvx, dvy), g)
                     noslip = 1.0
                     if ti.static(gi == 1):  # no-slip walls: the ghost velocity; free-slip: left out (3.6)
                         noslip = ti.select(self.kind[b] == WALL, 1.0, 0.0)
                         vg = self.v_ghost[b]
                         dvx, dvy = vx - vg[0], vy - vg[1]
                     v_ab = (dvx, dvy)
-                    if ti.static(on & WITH_FORCES):
+                    if ti.static(on & WITH_FORCES and not on & ONLY_INVISCID):
                         lx, ly = terms.laminar(noslip * m_b, nu, inv_rho_a + inv_rho_b, F * r2, inv_r2e, v_ab)
                         apx += lx
                         apy += ly
                         avx += lx
                         avy += ly
-                    if ti.static(on & WITH_SPS):
+                    if ti.static(on & WITH_SPS and not on & ONLY_INVISCID):
                         sx, sy = terms.sps_stress(m_b, ((T[0], T[1]), (T[1], T[2])), self.tau_r2[b], g)
                         apx += sx
                         apy += sy
                         avx += sx
                         avy += sy
-                    if ti.static(on & WITH_GRAD):  # walls: no-slip only
+                    if ti.static(on & WITH_GRAD and not on & ONLY_INVISCID):  # walls: no-slip only
                         Gm = terms.velocity_gradient(noslip * m_b * inv_rho_b, v_ab, g)
                         Gxx += Gm[0][0]
                         Gxy += Gm[0][1]
                         Gyx += Gm[1][0]
                         Gyy += Gm[1][1]
-                    if ti.static(gi == 0 and (on & WITH_XSPH)):
+                    if ti.static(gi == 0 and on & WITH_XSPH and not on & ONLY_VISCOUS):
                         X = terms.xsph(m_b, rho_a, self.rho[b], K.w(q, self.w_norm), (-v_ab[0], -v_ab[1]))
                         xsx += X[0]
                         xsy += X[1]
-                    if ti.static(gi == 0 and (on & WITH_DELTA)):  # fluid-fluid pairs only (4.2)
+                    if ti.static(gi == 0 and on & WITH_DELTA and not on & ONLY_VISCOUS):  # fluid-fluid pairs only (4.2)
                         rho_h = rho_h_grad[0] * dx + rho_h_grad[1] * dy
                         D_diff += terms.density_diffusion(m_b * inv_rho_b, rho_a - self.rho[b], rho_h, F * r2,
                                                           inv_r2e, dc)
             if ti.static(gi == 0):
                 apfx, apfy, D_f = apx - avx, apy - avy, D
         return apx, apy, avx, avy, D, D_diff, apfx, apfy, D_f, Gxx, Gxy, Gyx, Gyy, xsx, xsy
+
+    @ti.func
+    def _lane_force_sums(self, cc, span, xx, xy, vx, vy, rho_a, pa_r2, inv_rho_a, T: ti.template(), nu, dc,
+                         one_pass: ti.template()):
+        """_lane_sums with the forces: in one loop over the neighbours, or where the SPS stress or grad v is on,
+        in two, the inviscid terms and then the viscous ones (one loop with all of present's terms compiled
+        about 3 x slower: 31 -> 10.5 ms at 40k fluid particles, 1 thread; sph's one loop is faster than two)."""
+        if ti.static(one_pass & (WITH_SPS | WITH_GRAD)):
+            apx, apy, _, _, D, D_diff, apfx, apfy, D_f, _, _, _, _, xsx, xsy = self._lane_sums(
+                cc, span, xx, xy, vx, vy, self.v, rho_a, pa_r2, inv_rho_a, T, nu, dc,
+                WITH_FORCES | ONLY_INVISCID | one_pass)
+            _, _, avx, avy, _, _, _, _, _, Gxx, Gxy, Gyx, Gyy, _, _ = self._lane_sums(
+                cc, span, xx, xy, vx, vy, self.v, rho_a, pa_r2, inv_rho_a, T, nu, dc,
+                WITH_FORCES | ONLY_VISCOUS | one_pass)
+            return apx + avx, apy + avy, avx, avy, D, D_diff, apfx, apfy, D_f, Gxx, Gxy, Gyx, Gyy, xsx, xsy
+        else:
+            return self._lane_sums(cc, span, xx, xy, vx, vy, self.v, rho_a, pa_r2, inv_rho_a, T, nu, dc,
+                                   WITH_FORCES | one_pass)
 
     @ti.kernel
     def _forces_lanes_k(self, nu_m: float, div_v: ti.i32, eps_xsph: float, delta_coeff: float,
@@ -281,9 +300,8 @@ class LanePasses:
                 for l in ti.static(range(LANES)):
                     T = self.tau_r2[a0 + l]
                     Txx[l], Txy[l], Tyy[l] = T[0, 0], T[0, 1], T[1, 1]
-            apx, apy, avx, avy, D, D_diff, apfx, apfy, D_f, Gxx, Gxy, Gyx, Gyy, xsx, xsy = self._lane_sums(
-                cc, span, xx, xy, vx, vy, self.v, rho_a, pa_r2, inv_rho_a, (Txx, Txy, Tyy), nu, dc,
-                WITH_FORCES | one_pass)
+            apx, apy, avx, avy, D, D_diff, apfx, apfy, D_f, Gxx, Gxy, Gyx, Gyy, xsx, xsy = self._lane_force_sums(
+                cc, span, xx, xy, vx, vy, rho_a, pa_r2, inv_rho_a, (Txx, Txy, Tyy), nu, dc, one_pass)
             zero = rho_a * 0.0
             adx, ady = zero, zero
             if dv != 0:

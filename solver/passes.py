@@ -6,8 +6,10 @@ from .schema import WALL_MODELS
 # its extra terms it sums; WITH_SPS: the SPS stress is on (the lane pass compiles it in or out, the pass
 # over particles tests use_sps at run time)
 ONE_PASS, WITH_GRAD, WITH_XSPH, WITH_DELTA, WITH_SPS = 1, 2, 4, 8, 16
-# the pass over particles' shared pair sum (Simulation._pair_sums): the forces too, not only the kinematic sums
-WITH_FORCES = 32
+# the pair sums (Simulation._pair_sums, LanePasses._lane_sums): the forces too, not only the kinematic sums;
+# of the lane pass's forces, only the inviscid part (pressure, continuity, XSPH, delta-SPH) or only the viscous
+# part (laminar, SPS, grad v): the lane force pass sums them in two loops where the SPS stress or grad v is on
+WITH_FORCES, ONLY_INVISCID, ONLY_VISCOUS = 32, 64, 128
 
 # slots of the reduction vector `stats`:
 # the time step's maxima (force pass) and the divergence checks of the update
