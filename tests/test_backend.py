@@ -1,0 +1,66 @@
+"""solver/backend.py: the fields a Simulation takes over from a collected one (Fields), and compile errors that
+still name the file and line."""
+import gc
+
+import numpy as np
+import pytest
+import taichi as ti
+
+from solver import Params, Simulation, backend, scene
+
+
+def _run(sim, steps=5):
+    for _ in range(steps):
+        sim.step()
+    s = sim.snapshot()
+    return s.x.copy(), s.v.copy(), s.rho.copy(), sim.energy()["total"]
+
+
+def _fields(sim):
+    return [sim.x, sim.v, sim.rho, sim.red[0], sim.fgrid.cell_start]
+
+
+@pytest.mark.slow
+def test_a_collected_simulations_fields_serve_the_next_one_as_new_fields_would():
+    """The second Simulation of a layout runs on the first one's fields once that is collected, and its run is
+    the same, bit for bit, as on new fields: the fields it takes over are zeroed as Taichi allocates them."""
+    sc = scene.dam_break(0.0146)
+    first = Simulation(sc, Params(method="present"))
+    fresh_run = _run(first)
+    ids = [id(f) for f in _fields(first)]
+    del first
+    gc.collect()
+    again = Simulation(sc, Params(method="present"))
+    assert [id(f) for f in _fields(again)] == ids
+    for a, b in zip(_run(again), fresh_run):
+        assert np.array_equal(a, b)
+
+
+@pytest.mark.slow
+def test_live_simulations_never_share_a_field_and_other_layouts_get_new_ones():
+    sc = scene.dam_break(0.0146)
+    a, b = Simulation(sc, Params()), Simulation(sc, Params())
+    assert not {id(f) for f in _fields(a)} & {id(f) for f in _fields(b)}
+    ids = {id(f) for f in _fields(a)}
+    del a
+    gc.collect()
+    other = Simulation(scene.dam_break(0.0073), Params())  # another particle count: another layout
+    assert not {id(f) for f in _fields(other)} & ids
+    # and b, alive throughout, still runs on its own fields, undisturbed
+    assert np.isfinite(_run(b, 2)[3])
+
+
+def test_a_compile_error_names_the_file_and_line():
+    @ti.kernel
+    def broken():
+        undefined_name_here[None] = 1.0  # noqa: F821
+
+    with pytest.raises(Exception) as e:
+        broken()
+    assert __file__ in str(e.value) and "line" in str(e.value)
+
+
+def test_reinitialising_taichi_forgets_the_fields_kept_for_reuse():
+    backend.Fields._free.append(("simulation", [(("scalar", ti.f32, (1,)), None)]))
+    backend.Fields.forget()
+    assert backend.Fields._free == [] and backend.Fields._live == {}
