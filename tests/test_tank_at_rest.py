@@ -19,9 +19,13 @@ G = 9.81
 
 
 def run_tank(method, walls="dbc", visc_mult=None, t_end=1.0, sample=0.01, delta_sph=None, integrator="verlet",
-             sc=None):
+             sc=None, cfl=None):
+    """The tank from the lattice (or sc) to t_end; cfl: the time step's factor, None for the default (the CFL
+    study of docs/results/performance.md runs it with others)."""
     sc = scene.tank_at_rest(DX, walls=walls) if sc is None else sc
-    sim = Simulation(sc, Params(method=method, visc_mult=visc_mult, delta_sph=delta_sph, integrator=integrator))
+    extra = {} if cfl is None else {"cfl": cfl}
+    sim = Simulation(sc, Params(method=method, visc_mult=visc_mult, delta_sph=delta_sph, integrator=integrator,
+                                **extra))
     H, L = sc.info["depth"], sc.info["tank_length"]
     rows = []
     for k in range(1, int(round(t_end / sample)) + 1):
