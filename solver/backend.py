@@ -79,6 +79,7 @@ class Fields:
 
     _free: list = []  # (tag, [(spec, field), ...]) of collected owners
     _live: dict = {}  # id(owner) -> (tag, first spec) of the owners not collected yet
+    _runtime = 0  # counts Taichi's initialisations: fields of an earlier runtime are never handed out
 
     def __init__(self, owner, tag: str):
         self._owner, self._tag = weakref.ref(owner), tag
@@ -108,9 +109,11 @@ class Fields:
 
     @classmethod
     def forget(cls) -> None:
-        """Drop every field kept for reuse (Taichi re-initialised: they belong to the runtime before)."""
+        """Drop every field kept for reuse, and those of owners still alive once they go (Taichi re-initialised:
+        they belong to the runtime before)."""
         cls._free.clear()
         cls._live.clear()
+        cls._runtime += 1
 
     @classmethod
     def _claim(cls, tag, spec):
@@ -132,12 +135,13 @@ class Fields:
         owner = self._owner()
         if owner is None or not self._made:
             return
-        key, tag, made = id(owner), self._tag, list(self._made)
+        key, tag, made, runtime = id(owner), self._tag, list(self._made), Fields._runtime
         Fields._live[key] = (tag, made[0][0])
 
         def release():
-            Fields._live.pop(key, None)
-            Fields._free.append((tag, made))
+            if runtime == Fields._runtime:  # not when Taichi was initialised again since: its fields are gone
+                Fields._live.pop(key, None)
+                Fields._free.append((tag, made))
         weakref.finalize(owner, release)
         self._made, self._taken = [], []
 

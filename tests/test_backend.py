@@ -60,7 +60,30 @@ def test_a_compile_error_names_the_file_and_line():
     assert __file__ in str(e.value) and "line" in str(e.value)
 
 
-def test_reinitialising_taichi_forgets_the_fields_kept_for_reuse():
-    backend.Fields._free.append(("simulation", [(("scalar", ti.f32, (1,)), None)]))
-    backend.Fields.forget()
-    assert backend.Fields._free == [] and backend.Fields._live == {}
+REINIT = """
+import gc
+from solver import Params, Simulation, backend, scene
+backend.init("cpu", "f32", 1)
+sc = scene.dam_break(0.0146)
+alive = Simulation(sc, Params())
+old = id(alive.x)
+backend.init("cpu", "f32", 2)  # Taichi again: alive's fields belong to the runtime before
+del alive
+gc.collect()
+new = Simulation(sc, Params())
+new.step()
+assert id(new.x) != old
+print("ok")
+"""
+
+
+@pytest.mark.slow
+def test_fields_of_a_runtime_before_a_reinitialisation_are_never_handed_out():
+    """A Simulation alive when Taichi is initialised again, collected after: its fields are gone with the old
+    runtime, and a new Simulation must not take them (it crashed in a launch)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    r = subprocess.run([sys.executable, "-c", REINIT], cwd=Path(__file__).resolve().parents[1], capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stderr[-2000:]
