@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import taichi as ti
 
-from solver import Params, Simulation, backend, scene
+from solver import Params, Simulation, scene
 
 
 def _run(sim, steps=5):
@@ -42,12 +42,15 @@ def test_live_simulations_never_share_a_field_and_other_layouts_get_new_ones():
     a, b = Simulation(sc, Params()), Simulation(sc, Params())
     assert not {id(f) for f in _fields(a)} & {id(f) for f in _fields(b)}
     ids = {id(f) for f in _fields(a)}
+    reference = _run(a, 2)
     del a
     gc.collect()
     other = Simulation(scene.dam_break(0.0073), Params())  # another particle count: another layout
     assert not {id(f) for f in _fields(other)} & ids
-    # and b, alive throughout, still runs on its own fields, undisturbed
-    assert np.isfinite(_run(b, 2)[3])
+    _run(other, 1)
+    # and b, alive throughout, runs on its own fields undisturbed: the same 2 steps as a, bit for bit
+    for x, y in zip(_run(b, 2), reference):
+        assert np.array_equal(x, y)
 
 
 def test_a_compile_error_names_the_file_and_line():
