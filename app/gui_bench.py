@@ -29,16 +29,6 @@ from pathlib import Path
 XVFB_SCREEN = "-screen 0 1920x1080x24"
 
 
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.lower().startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def _cli(args: list, cwd: Path, wrap: list | None = None, timeout: float = 600) -> subprocess.CompletedProcess:
     root = Path(__file__).resolve().parents[1]
     path = os.pathsep.join(p for p in (str(root), os.environ.get("PYTHONPATH", "")) if p)
@@ -123,7 +113,7 @@ def display_mode(offscreen: bool) -> str:
 
 def bench(preset: str, threads: list, seconds: float, warmup: float, offscreen: bool = False,
           headless: bool = True) -> dict:
-    from .headless import versions
+    from .driver import commit, cpu_model, versions
     mode = display_mode(offscreen)
     runs = []
     for n in threads:
@@ -140,7 +130,7 @@ def bench(preset: str, threads: list, seconds: float, warmup: float, offscreen: 
     return {"benchmark": "gui", "preset": preset, "display": mode,
             "lavapipe_threads": os.environ.get("LP_NUM_THREADS", "1 where <= 4 cores (app/gui.py)"),
             "cpu_model": cpu_model(), "cpu_count": os.cpu_count(), "platform": platform.platform(),
-            "seconds": seconds, "warmup_s": warmup, "versions": versions(),
+            "commit": commit(), "seconds": seconds, "warmup_s": warmup, "versions": versions(),
             "command": "python -m app.gui_bench " + " ".join(sys.argv[1:]), "runs": runs}
 
 

@@ -520,3 +520,32 @@ def test_real_window_under_xvfb_with_xdotool(tmp_path):
     steps = [e["step"] for e in status]
     assert len(steps) >= 2 and steps == sorted(steps) and steps[-1] > steps[0] and max(e["fps"] for e in status) > 0
     assert [e for e in ev if e["event"] == "pause"] and saved.exists()
+
+
+def test_gui_bench_takes_rates_after_the_warm_up_and_compares_them_with_the_headless_run(monkeypatch):
+    """The benchmark's arithmetic and its JSON, with the window and the headless run replaced by fixed records
+    (nothing here measures or asserts a speed)."""
+    from app import gui_bench
+    recs = [{"event": "start", "wall": 0.0, "t": 0.0, "step": 0, "n": 10, "n_fluid": 4}]
+    for k in range(11):  # a status record every 1 s: 100 steps of 1e-4 s each
+        recs.append({"event": "status", "state": "running", "wall": float(k), "t": 1e-2 * k, "step": 100 * k,
+                     "fps": 10.0, "step_share": 0.7, "steps_per_frame": 10, "step_time": 7e-3, "draw_time": 0.03})
+    w = gui_bench.window_rates(recs, warmup=4.0)
+    assert w["window_s"] == 6.0 and w["steps"] == 600 and w["steps_per_s"] == pytest.approx(100.0)
+    assert w["sim_s_per_wall_s"] == pytest.approx(1e-2)
+    assert w["median_step_share_of_frame"] == pytest.approx(0.07 / 0.10)
+    assert w["median_steps_time_per_frame"] == pytest.approx(0.07)
+    with pytest.raises(RuntimeError, match="too short"):
+        gui_bench.window_rates(recs, warmup=9.5)
+    monkeypatch.setattr(gui_bench, "display_mode", lambda offscreen: "offscreen")
+    monkeypatch.setattr(gui_bench, "run_window", lambda *a: dict(w))
+    ends = []
+    monkeypatch.setattr(gui_bench, "run_headless", lambda preset, n, t_end, work: ends.append(t_end) or
+                        {"steps_per_s": 200.0, "sim_s_per_wall_s": 2e-2})
+    res = gui_bench.bench("dambreak", [1, 2], 20.0, 4.0)
+    assert ends == [0.1, 0.1]  # to the simulated time the window reached
+    assert [r["threads"] for r in res["runs"]] == [1, 2]
+    assert res["runs"][0]["window_over_headless"] == {"sim_s_per_wall_s": pytest.approx(0.5),
+                                                      "steps_per_s": pytest.approx(0.5)}
+    assert {"cpu_model", "commit", "versions", "command"} <= set(res)
+    json.dumps(res)
