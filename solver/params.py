@@ -34,6 +34,8 @@ class Params:
     div_v_term:  the present method's -v (div v) term of eq. 13 (3.4.1)
     delta_sph:   delta-SPH density diffusion coefficient (4.2; 0 = off); None -> the method's default
                  (DEFAULT_DELTA_SPH)
+    kernel_correction: the pressure force and the continuity equation with the corrected kernel gradient
+                 (3.9; Bonet & Lok 1999), for flows whose particle lattice would otherwise carry shear
     integrator:  'verlet' (DualSPHysics' one-pass Verlet of 3.7, an Euler step every VERLET_EULER_EVERY steps)
                  or 'symplectic' (3.7: two pair passes a step, the density from the new velocity)
     cfl:         factor on the acoustic time-step limit (3.7)
@@ -47,6 +49,7 @@ class Params:
     xsph_eps: float = _LIVE["xsph_eps"].default
     div_v_term: bool = _LIVE["div_v_term"].default
     delta_sph: float | None = _LIVE["delta_sph"].default
+    kernel_correction: bool = _LIVE["kernel_correction"].default
     integrator: str = _LIVE["integrator"].default
     cfl: float = _LIVE["cfl"].default
     dt_fixed: float | None = _LIVE["dt_fixed"].default

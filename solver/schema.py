@@ -132,6 +132,10 @@ KEYS = (
     Key("physics", "delta_sph", float, None, "a delta-SPH coefficient from 0 to 1, or null", _unit, "",
         "delta-SPH density diffusion; null: the method's default (present 0.1, sph and xsph 0); "
         "0: the paper's verbatim equations", "4.2", nullable=True, live=True),
+    Key("physics", "kernel_correction", bool, False, "true or false", None, "",
+        "the pressure force and the continuity equation with the corrected kernel gradient L_a grad W "
+        "(Bonet & Lok 1999): a settled particle lattice under pressure then resists no shear (the open channel)",
+        "3.9", live=True),
     Key("physics", "integrator", str, "verlet", f"one of {', '.join(INTEGRATORS)}", _choice(*INTEGRATORS), "",
         "verlet (one pair pass a step) or symplectic (two)", "3.7", live=True),
     Key("physics", "cfl", float, 0.25, "a number in (0, 1]", lambda v: 0 < v <= 1, "",

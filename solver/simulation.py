@@ -57,7 +57,7 @@ from .params import Params
 from .passes import (A_MAX, ADAMI, CHECKSUM, booked_work, DBC, DE_STORED, DE_STORED_XSPH, FORCE_SLOTS, N_IN_WALL, NEXT_SLOTS, RHO_COMP, N_OUT, N_STATS, NU_MAX, ONE_PASS,
                      P_DELTA, P_DIVV, P_VISC, P_WALL, P_WALL_IE, P_XSPH, Q_DIVV, Q_VISC, Q_WALL, R_DIVV, R_VISC, R_WALL,
                      RHO_ERR, RHO_WALL_ERR,
-                     V_MAX, WALL_CODE, WALL_DEPTH, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_XSPH)
+                     V_MAX, WALL_CODE, WALL_DEPTH, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_KGC, WITH_XSPH)
 from .scene import FLUID, LOST, WALL, Scene
 from .terms import ETA2
 
@@ -223,6 +223,8 @@ class Simulation(LanePasses):
         self.xs_n, self.xs_g = F.vector(d, real, N), F.vector(d, real, N)
         self.nu_t = F.scalar(real, Nl)
         self.tau_r2 = F.matrix(d, d, real, Nl)  # T / rho^2 of the SPS stress (present)
+        self.L = F.matrix(d, d, real, N)  # the kernel-gradient correction L_a (physics.md 3.9), fluid, cell order
+        self.L_valid = False  # L holds the current positions' correction
         self.p_r2 = F.scalar(real, Nl)  # p / rho^2
         self.inv_rho = F.scalar(real, Nl)  # 1 / rho
         self.v_ghost = F.vector(d, real, N)
@@ -276,9 +278,33 @@ class Simulation(LanePasses):
         fluid particles), over particles elsewhere. Tests set self.lanes by hand and call this again."""
         if self.lanes and not self.lanes_capable:
             raise ValueError("the lane passes need 2D, the CPU and cells of 2h")
-        self._forces_pass = self._forces_lanes if self.lanes else self._forces
-        self._update_pass = self._update_lanes if self.lanes else self._update
+        self._forces_family = self._forces_lanes if self.lanes else self._forces
+        self._update_family = self._update_lanes if self.lanes else self._update
         self.pair_passes = "lanes" if self.lanes else "particles"  # which, for a reader (bench, tests)
+
+    def _forces_pass(self, nu_m, use_sps, div_v, eps_xsph, delta_coeff, one_pass, stats):
+        """The force pass of the chosen family; with the kernel correction on, the one over particles (the lanes
+        have none), after L is brought up to date."""
+        if self.params.kernel_correction:
+            self._ensure_correction()
+            self._forces(nu_m, use_sps, div_v, eps_xsph, delta_coeff, one_pass | WITH_KGC, stats)
+        else:
+            self._forces_family(nu_m, use_sps, div_v, eps_xsph, delta_coeff, one_pass, stats)
+
+    def _update_pass(self, dt, eps_xsph, delta_coeff, stats):
+        """The update pass of the chosen family; with the kernel correction on, the one over particles."""
+        if self.params.kernel_correction:
+            self._ensure_correction()
+            self._update(dt, eps_xsph, delta_coeff, stats, WITH_KGC)
+        else:
+            self._update_family(dt, eps_xsph, delta_coeff, stats)
+
+    def _ensure_correction(self):
+        """L for the current positions (physics.md 3.9): _sort computes it where the correction is on, so this
+        only runs after the correction is switched on between two steps."""
+        if not self.L_valid:
+            self._correction_k()
+            self.L_valid = True
 
     # ------------------------------------------------------------ parameters
     def set_method(self, method: str) -> None:
@@ -398,6 +424,9 @@ class Simulation(LanePasses):
         # grad v travels only when the last pass wrote it (Verlet steps of sph and xsph do not: grad_valid); the
         # XSPH displacement only where it is in use
         self._gather(self.fgrid.perm, 0, self.nf, with_prev, self.grad_valid, after_load, self._xsph_on())
+        self.L_valid = False
+        if self.params.kernel_correction:  # the new positions' L, for the next step
+            self._ensure_correction()
 
     def _xsph_on(self) -> bool:
         return self.params.method == "xsph" and self.params.xsph_eps > 0
@@ -604,14 +633,15 @@ class Simulation(LanePasses):
         return r_ab, r2, q, F, inv_r2e
 
     @ti.func
-    def _pair_sums(self, xa, va, vel: ti.template(), rho_a, pa_r2, inv_rho_a, Ta_r2, nu, sps, dc,
+    def _pair_sums(self, xa, va, vel: ti.template(), rho_a, pa_r2, inv_rho_a, Ta_r2, nu, sps, dc, L_a,
                    on: ti.template()):
         """Particle a's sums over its fluid and wall neighbours, the terms chosen at compile time by the bits of
         on: WITH_FORCES the pressure force ap and the viscous one av (laminar, + SPS where sps != 0; physics.md
         3.4); always the continuity rate D (3.3); WITH_GRAD grad v (3.5); WITH_XSPH the XSPH sum (2);
         WITH_DELTA the delta-SPH rate (4.2, fluid pairs only, as DualSPHysics). Fluid neighbours move with vel
         (v or v_n); walls enter continuity with their own velocity and the viscous terms and grad v with their
-        ghost velocity, no-slip walls only (3.6). Also the fluid's share of ap and D (the rest is the walls')."""
+        ghost velocity, no-slip walls only (3.6); WITH_KGC: the pressure and continuity terms with the corrected
+        gradient of L_a and L_b (3.9). Also the fluid's share of ap and D (the rest is the walls')."""
         # compile-time constants (ti.static): kernel-scope locals of a multi-loop kernel would be
         # global temporaries, re-read from memory in every pair (measured: forces 14.2 ms -> 8.7 ms)
         support2 = ti.static((K.SUPPORT * self.h) ** 2)
@@ -631,11 +661,14 @@ class Simulation(LanePasses):
                     r_ab, r2, q, F, inv_r2e = self._pair_geometry(grid, xa, b)
                     if tiny2 < r2 < support2:
                         gW = F * r_ab
+                        gWc = gW  # the gradient of the pressure and continuity terms
+                        if ti.static((on & WITH_KGC) and gi == 0):  # fluid pairs; wall pairs keep grad W (3.9)
+                            gWc = terms.corrected_gradient(L_a, self.L[b], gW)
                         if ti.static(on & WITH_FORCES):
-                            ap += terms.pressure(m, pa_r2, self.p_r2[b], gW)
+                            ap += terms.pressure(m, pa_r2, self.p_r2[b], gWc)
                         if ti.static(gi == 0):
                             v_ab = va - vel[b]
-                            D += terms.continuity(m, v_ab, gW)
+                            D += terms.continuity(m, v_ab, gWc)
                             if ti.static(on & WITH_FORCES):
                                 av += terms.laminar(m, nu, inv_rho_a + self.inv_rho[b], F * r2, inv_r2e, v_ab)
                                 if sps != 0:
@@ -649,7 +682,7 @@ class Simulation(LanePasses):
                                                                   ti.Vector(self.rho_h_grad).dot(r_ab), F * r2,
                                                                   inv_r2e, dc)
                         else:
-                            D += terms.continuity(m, va - self.v[b], gW)  # the wall's own velocity (3.6)
+                            D += terms.continuity(m, va - self.v[b], gWc)  # the wall's own velocity (3.6)
                             if self.kind[b] == WALL:  # no-slip: the ghost velocity; free-slip walls stay out
                                 v_ag = va - self.v_ghost[b]
                                 if ti.static(on & WITH_FORCES):
@@ -662,6 +695,33 @@ class Simulation(LanePasses):
             if ti.static(gi == 0):
                 ap_f, D_f = ap, D
         return ap, av, D, D_diff, G, xs, ap_f, D_f
+
+    @ti.func
+    def _correction_of(self, a, on: ti.template()):
+        """L_a where the pass has the kernel correction (WITH_KGC), else I (not read)."""
+        L_a = ti.Matrix.identity(float, self.dim)
+        if ti.static(on & WITH_KGC):
+            L_a = self.L[a]
+        return L_a
+
+    @ti.kernel
+    def _correction_k(self):
+        """L_a of every active fluid particle from its fluid and wall neighbours (physics.md 3.9)."""
+        support2 = ti.static((K.SUPPORT * self.h) ** 2)
+        tiny2 = ti.static(1e-12 * self.h * self.h)
+        m = ti.static(self.mass)
+        for a in range(self.fgrid.n_active[None]):
+            xa = self.x[a]
+            A = ti.Matrix.zero(float, self.dim, self.dim)
+            for gi, grid in ti.static(self.grids):
+                c = grid.cell_coord(xa)
+                for s in range(grid.n_segments):
+                    b0, b1 = grid.segment(c, s)
+                    for b in range(b0, b1):
+                        r_ab, r2, q, F, inv_r2e = self._pair_geometry(grid, xa, b)
+                        if tiny2 < r2 < support2:
+                            A += terms.kernel_moment(m * self.inv_rho[b], r_ab, F * r_ab)
+            self.L[a] = terms.kernel_correction(A, self.dim)
 
     @ti.kernel
     def _forces(self, nu_m: float, use_sps: ti.i32, div_v: ti.i32, eps_xsph: float, delta_coeff: float,
@@ -679,7 +739,7 @@ class Simulation(LanePasses):
             va, inv_rho_a = self.v[a], self.inv_rho[a]
             ap, av, D, D_diff, G, xs, ap_f, D_f = self._pair_sums(
                 self.x[a], va, self.v, self.rho[a], self.p_r2[a], inv_rho_a, self.tau_r2[a], nu, sps, dc,
-                WITH_FORCES | one_pass)
+                self._correction_of(a, one_pass), WITH_FORCES | one_pass)
             pa_r2 = self.p_r2[a]
             a_div = ti.Vector.zero(float, self.dim)
             if dv != 0:
@@ -715,11 +775,12 @@ class Simulation(LanePasses):
                 self.red[P_XSPH][None] += terms.power(m, eps * xs, -ti.Vector(self.body))
         self._pack_stats(FORCE_SLOTS, stats)
 
-    def _update(self, dt, eps_xsph, delta_coeff, stats):
-        """_update_k; XSPH and delta-SPH on or off become its compile-time options (as in the lane pass)."""
+    def _update(self, dt, eps_xsph, delta_coeff, stats, kgc=0):
+        """_update_k; XSPH, delta-SPH and the kernel correction (kgc = WITH_KGC) on or off become its compile-time
+        options (as in the lane pass)."""
         self._update_k(dt, eps_xsph, delta_coeff,
-                       WITH_GRAD | (WITH_XSPH if eps_xsph != 0.0 else 0) | (WITH_DELTA if delta_coeff != 0.0 else 0),
-                       stats)
+                       WITH_GRAD | (WITH_XSPH if eps_xsph != 0.0 else 0) | (WITH_DELTA if delta_coeff != 0.0 else 0)
+                       | kgc, stats)
 
     @ti.kernel
     def _update_k(self, dt: float, eps_xsph: float, delta_coeff: float, on: ti.template(),
@@ -735,7 +796,7 @@ class Simulation(LanePasses):
             xa, rho_a, pa_r2 = self.x[a], self.rho[a], self.p_r2[a]
             va1 = self.v_n[a]
             _, _, D, D_diff, G, xs, _, D_f = self._pair_sums(xa, va1, self.v_n, rho_a, pa_r2, 0.0, self.tau_r2[a],
-                                                             0.0, 0, dc, on)
+                                                             0.0, 0, dc, self._correction_of(a, on), on)
             rho1 = rho_a + dt_ * (D + D_diff)
             self.drho[a] = D + D_diff  # the density rate applied (overwrites _forces' kinematic one)
             x1 = self.fgrid.wrap(xa + dt_ * (va1 + eps * xs))
