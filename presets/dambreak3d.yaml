@@ -18,6 +18,7 @@ physics:
   visc_mult: null        # null: the method's default (sph, xsph: 100; present: 1)
   xsph_eps: 0.5          # XSPH epsilon (Monaghan 1994)
   div_v_term: true       # the present method's -v (div v) term (paper eq. 13)
+  kernel_correction: false   # the corrected kernel gradient (physics.md 4.5): off, as in the paper; the validation is made without it
   delta_sph: null        # delta-SPH density diffusion (physics.md 4.2); null: the method's default (present 0.1, sph and xsph 0); 0: the paper's verbatim equations
   integrator: verlet     # physics.md 3.7: verlet (one pair pass a step) or symplectic (two)
   c0: null               # null: 10 max(U_max, sqrt(g H)), U_max = sqrt(2 g H0) (physics.md 3.2)

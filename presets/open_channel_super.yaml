@@ -22,6 +22,7 @@ physics:
   visc_mult: null        # null: the method's default (sph, xsph: 100; present: 1)
   xsph_eps: 0.5          # XSPH epsilon (Monaghan 1994)
   div_v_term: true       # the present method's -v (div v) term (paper eq. 13)
+  kernel_correction: true   # the corrected kernel gradient (physics.md 4.5): without it the lattice carries the shear like a solid and the flow slides as a plug (docs/channel.md)
   delta_sph: 0.1          # delta-SPH density diffusion (physics.md 4.2): damps the particle noise that sliding over the bed lattice pumps (docs/channel.md)
   integrator: verlet     # physics.md 3.7: verlet (one pair pass a step) or symplectic (two)
   c0: null               # null: 10 max(1.5 U, sqrt(g H)) = 15 U = 22.4 m/s (physics.md 3.2)

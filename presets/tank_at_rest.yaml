@@ -16,6 +16,7 @@ physics:
   visc_mult: null
   xsph_eps: 0.5
   div_v_term: true
+  kernel_correction: false
   delta_sph: null        # delta-SPH density diffusion (physics.md 4.2); null: the method's default (present 0.1, sph and xsph 0); 0: the paper's verbatim equations
   integrator: verlet     # physics.md 3.7: verlet (one pair pass a step) or symplectic (two)
   c0: null               # null: 10 sqrt(g H) (physics.md 3.2)

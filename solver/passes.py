@@ -10,7 +10,7 @@ ONE_PASS, WITH_GRAD, WITH_XSPH, WITH_DELTA, WITH_SPS = 1, 2, 4, 8, 16
 # of the lane pass's forces, only the inviscid part (pressure, continuity, XSPH, delta-SPH) or only the viscous
 # part (laminar, SPS, grad v): the lane force pass sums them in two loops where the SPS stress or grad v is on
 WITH_FORCES, ONLY_INVISCID, ONLY_VISCOUS = 32, 64, 128
-# the pressure force and the continuity equation with the corrected kernel gradient (physics.md 3.9; the passes
+# the pressure force and the continuity equation with the corrected kernel gradient (physics.md 4.5; the passes
 # over particles only: with it on, a simulation with lanes runs those)
 WITH_KGC = 256
 

@@ -135,7 +135,7 @@ KEYS = (
     Key("physics", "kernel_correction", bool, False, "true or false", None, "",
         "the pressure force and the continuity equation with the corrected kernel gradient L_a grad W "
         "(Bonet & Lok 1999): a settled particle lattice under pressure then resists no shear (the open channel)",
-        "3.9", live=True),
+        "4.5", live=True),
     Key("physics", "integrator", str, "verlet", f"one of {', '.join(INTEGRATORS)}", _choice(*INTEGRATORS), "",
         "verlet (one pair pass a step) or symplectic (two)", "3.7", live=True),
     Key("physics", "cfl", float, 0.25, "a number in (0, 1]", lambda v: 0 < v <= 1, "",

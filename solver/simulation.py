@@ -223,7 +223,7 @@ class Simulation(LanePasses):
         self.xs_n, self.xs_g = F.vector(d, real, N), F.vector(d, real, N)
         self.nu_t = F.scalar(real, Nl)
         self.tau_r2 = F.matrix(d, d, real, Nl)  # T / rho^2 of the SPS stress (present)
-        self.L = F.matrix(d, d, real, N)  # the kernel-gradient correction L_a (physics.md 3.9), fluid, cell order
+        self.L = F.matrix(d, d, real, N)  # the kernel-gradient correction L_a (physics.md 4.5), fluid, cell order
         self.L_valid = False  # L holds the current positions' correction
         self.p_r2 = F.scalar(real, Nl)  # p / rho^2
         self.inv_rho = F.scalar(real, Nl)  # 1 / rho
@@ -280,7 +280,12 @@ class Simulation(LanePasses):
             raise ValueError("the lane passes need 2D, the CPU and cells of 2h")
         self._forces_family = self._forces_lanes if self.lanes else self._forces
         self._update_family = self._update_lanes if self.lanes else self._update
-        self.pair_passes = "lanes" if self.lanes else "particles"  # which, for a reader (bench, tests)
+
+    @property
+    def pair_passes(self) -> str:
+        """The pair passes a step runs now, for a reader (bench, tests): 'lanes' or 'particles' (where the lanes
+        are off, or the kernel correction is on)."""
+        return "lanes" if self.lanes and not self.params.kernel_correction else "particles"
 
     def _forces_pass(self, nu_m, use_sps, div_v, eps_xsph, delta_coeff, one_pass, stats):
         """The force pass of the chosen family; with the kernel correction on, the one over particles (the lanes
@@ -300,7 +305,7 @@ class Simulation(LanePasses):
             self._update_family(dt, eps_xsph, delta_coeff, stats)
 
     def _ensure_correction(self):
-        """L for the current positions (physics.md 3.9): _sort computes it where the correction is on, so this
+        """L for the current positions (physics.md 4.5): _sort computes it where the correction is on, so this
         only runs after the correction is switched on between two steps."""
         if not self.L_valid:
             self._correction_k()
@@ -641,7 +646,7 @@ class Simulation(LanePasses):
         WITH_DELTA the delta-SPH rate (4.2, fluid pairs only, as DualSPHysics). Fluid neighbours move with vel
         (v or v_n); walls enter continuity with their own velocity and the viscous terms and grad v with their
         ghost velocity, no-slip walls only (3.6); WITH_KGC: the pressure and continuity terms with the corrected
-        gradient of L_a and L_b (3.9). Also the fluid's share of ap and D (the rest is the walls')."""
+        gradient of L_a and L_b (4.5). Also the fluid's share of ap and D (the rest is the walls')."""
         # compile-time constants (ti.static): kernel-scope locals of a multi-loop kernel would be
         # global temporaries, re-read from memory in every pair (measured: forces 14.2 ms -> 8.7 ms)
         support2 = ti.static((K.SUPPORT * self.h) ** 2)
@@ -662,7 +667,7 @@ class Simulation(LanePasses):
                     if tiny2 < r2 < support2:
                         gW = F * r_ab
                         gWc = gW  # the gradient of the pressure and continuity terms
-                        if ti.static((on & WITH_KGC) and gi == 0):  # fluid pairs; wall pairs keep grad W (3.9)
+                        if ti.static((on & WITH_KGC) and gi == 0):  # fluid pairs; wall pairs keep grad W (4.5)
                             gWc = terms.corrected_gradient(L_a, self.L[b], gW)
                         if ti.static(on & WITH_FORCES):
                             ap += terms.pressure(m, pa_r2, self.p_r2[b], gWc)
@@ -706,7 +711,7 @@ class Simulation(LanePasses):
 
     @ti.kernel
     def _correction_k(self):
-        """L_a of every active fluid particle from its fluid and wall neighbours (physics.md 3.9)."""
+        """L_a of every active fluid particle from its fluid and wall neighbours (physics.md 4.5)."""
         support2 = ti.static((K.SUPPORT * self.h) ** 2)
         tiny2 = ti.static(1e-12 * self.h * self.h)
         m = ti.static(self.mass)

@@ -60,7 +60,7 @@ def density_diffusion(V_b, drho_ab, rho_h_ab, r_dot_gW, inv_r2e, coeff):
     return coeff * V_b * (drho_ab - rho_h_ab) * r_dot_gW * inv_r2e
 
 
-# ---------------------------------------------------------------- the corrected kernel gradient (physics.md 3.9)
+# ---------------------------------------------------------------- the corrected kernel gradient (physics.md 4.5)
 # (the passes over particles only: ti.Matrix algebra, not the lanes' tuples)
 # the correction fades out where a particle's support is cut by the free surface: on a lattice with h = 1.3 dx,
 # det(-A) is 0.39 (2D) / 0.29 (3D) in the surface layer, 0.90 / 0.88 one layer below, 1.02 / 0.98 in the bulk
@@ -70,7 +70,7 @@ KGC_DET_OFF, KGC_DET_FULL = 0.5, 0.85
 @ti.func
 def kernel_moment(V_b, r_ab, gW):
     """A_a += V_b r_ab (x) grad_a W_ab; A_a = -I where a's support is full and the particles uniform
-    (Bonet & Lok 1999; physics.md 3.9)"""
+    (Bonet & Lok 1999; physics.md 4.5)"""
     return V_b * r_ab.outer_product(gW)
 
 
@@ -78,7 +78,7 @@ def kernel_moment(V_b, r_ab, gW):
 def kernel_correction(A, dim: ti.template()):
     """L_a = beta (-A_a)^-1 + (1 - beta) I,  beta = clamp((det(-A_a) - 0.5) / (0.85 - 0.5), 0, 1): the
     corrected gradient L_a grad_a W_ab reproduces grad of a linear field exactly (sum_b V_b r_ab (x) L_a gW = -I)
-    where a's support is full, and fades to grad W at a free surface, where -A_a loses rank (physics.md 3.9)"""
+    where a's support is full, and fades to grad W at a free surface, where -A_a loses rank (physics.md 4.5)"""
     eye = ti.Matrix.identity(float, dim)
     d = (-A).determinant()
     beta = ti.min(ti.max((d - KGC_DET_OFF) / (KGC_DET_FULL - KGC_DET_OFF), 0.0), 1.0)
@@ -92,7 +92,7 @@ def kernel_correction(A, dim: ti.template()):
 def corrected_gradient(L_a, L_b, gW):
     """~grad W_ab = (L_a + L_b) grad_a W_ab / 2: antisymmetric in a and b, so that the pair forces keep the
     momentum, and shared by the pressure force and the continuity equation, so that they keep the energy
-    (physics.md 3.9). Pairs with a wall particle keep grad_a W_ab."""
+    (physics.md 4.5). Pairs with a wall particle keep grad_a W_ab."""
     return 0.5 * (L_a + L_b) @ gW
 
 

@@ -286,3 +286,25 @@ def test_channel_stats_command_runs_and_writes(tmp_path):
     s2 = json.loads((tmp_path / "again" / "stats.json").read_text())
     assert s2["window_snapshots"] == 5 and s2["u_star_used"] == "fit"
     assert main(["channel-stats", str(tmp_path / "missing"), "--quiet"]) == 2
+
+
+@pytest.mark.slow
+def test_the_kernel_correction_keeps_the_channel_sheared():
+    """The 2D sub channel at dx = H/10 (log-law bed) from its log-law start, 1 L/U: with grad W the particle
+    lattice carries the bed's stress like a solid and the profile flattens into a plug (measured
+    u(0.9 H) - u(first layer) = 0.7 u*, the log law's 6.9 at the start); with the corrected gradient it stays
+    sheared (7.7 u* measured) and keeps its bulk velocity (0.995 U). physics.md 3.9, docs/channel.md."""
+    shear, ub = {}, {}
+    for kc in (False, True):
+        sc = scene.open_channel(dim=2, seed=1, depth=0.229, bulk_velocity=0.524, bed="log_law")
+        sim = Simulation(sc, Params(method="present", kernel_correction=kc))
+        U, us, dx = sc.info["bulk_velocity"], sc.info["u_star"], sc.dx
+        sim.advance_to(sc.info["length"] / U)
+        s = sim.snapshot()
+        f = s.kind == FLUID
+        y, u = s.x[f, 1], s.v[f, 0]
+        shear[kc] = (u[(y > 8 * dx) & (y < 9 * dx)].mean() - u[y < dx].mean()) / us
+        ub[kc] = u.mean() / U
+        assert not sim.lost_particles() and sim.max_wall_depth == 0.0
+    assert shear[False] < 1.5 and shear[True] > 5.0
+    assert abs(ub[True] - 1.0) < 0.02

@@ -184,6 +184,26 @@ def test_lanes_in_2d_on_the_cpu_from_lanes_min_fluid_on():
     assert big.lanes and big.pair_passes == "lanes"
 
 
+@pytest.mark.slow
+def test_the_kernel_correction_runs_the_passes_over_particles():
+    """The lane passes have no kernel correction: a simulation with lanes runs the passes over particles while
+    it is on, to the last bit like its twin without lanes, and its lanes again once it is off."""
+    sims = []
+    for lanes in (True, False):
+        sim = Simulation(scene.dam_break(0.0073), Params(method="present", kernel_correction=True))
+        sim.lanes = lanes  # below LANES_MIN_FLUID: switched on by hand
+        sim.choose_passes()
+        sim.advance_to(0.01)
+        sims.append(sim)
+    a, b = (s.snapshot() for s in sims)
+    assert sims[0].pair_passes == "particles"
+    assert sims[0].step_count == sims[1].step_count
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.v, b.v) and np.array_equal(a.rho, b.rho)
+    sims[0].params.kernel_correction = False
+    sims[0].advance_to(0.02)
+    assert np.isfinite(sims[0].energy()["total"]) and sims[0].pair_passes == "lanes"
+
+
 SAME_ORDER = """
 import sys, numpy as np
 from solver import backend, Params, Simulation, scene

@@ -19,13 +19,13 @@ G = 9.81
 
 
 def run_tank(method, walls="dbc", visc_mult=None, t_end=1.0, sample=0.01, delta_sph=None, integrator="verlet",
-             sc=None, cfl=None):
+             sc=None, cfl=None, kernel_correction=False):
     """The tank from the lattice (or sc) to t_end; cfl: the time step's factor, None for the default (the CFL
     study of docs/results/performance.md runs it with others)."""
     sc = scene.tank_at_rest(DX, walls=walls) if sc is None else sc
     extra = {} if cfl is None else {"cfl": cfl}
     sim = Simulation(sc, Params(method=method, visc_mult=visc_mult, delta_sph=delta_sph, integrator=integrator,
-                                **extra))
+                                kernel_correction=kernel_correction, **extra))
     H, L = sc.info["depth"], sc.info["tank_length"]
     rows = []
     for k in range(1, int(round(t_end / sample)) + 1):
@@ -79,6 +79,16 @@ def test_tank_at_rest_holds(method, walls):
 def test_the_symplectic_scheme_keeps_the_tank_at_rest(method):
     rows, sim, H, L, coarse = run_tank(method, integrator="symplectic")
     check_holds(method, rows, sim, H, coarse)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method,integrator", [("sph", "verlet"), ("present", "verlet"), ("present", "symplectic")])
+def test_the_kernel_correction_keeps_the_tank_at_rest(method, integrator):
+    """The bounded rule for every method: with the corrected gradient the square lattice loses the stiffness
+    that the plain one gets from the pressure, and sph's noise after the packing's burst no longer decays
+    (measured RMS 1.04 % of sqrt(gH) at 0.5 s, 1.27 % at 1 s, coarse share 0.08; 1.45 % and 0.91 % without)."""
+    rows, sim, H, L, coarse = run_tank(method, integrator=integrator, kernel_correction=True)
+    check_holds("bounded", rows, sim, H, coarse)
 
 
 @pytest.mark.slow

@@ -90,3 +90,78 @@ def test_continuity_and_pressure_terms_of_a_plane_wave():
     scale = np.abs(expected).max()
     assert np.abs(a[:, 0] - expected).max() < 0.015 * scale
     assert np.abs(a[:, 1]).max() < 1e-4 * scale
+
+
+# ---------------------------------------------------------------- the corrected kernel gradient (physics.md 4.5)
+def _moments(sim):
+    """A_a = sum_b V_b r_ab (x) grad_a W_ab of every particle (by id) in numpy, from the solver's neighbour lists."""
+    from solver.kernel import dw_np
+    s = sim.snapshot()
+    L_box = np.asarray(sim.scene.box_hi) - np.asarray(sim.scene.box_lo)
+    A = np.zeros((len(s.x), sim.dim, sim.dim))
+    for a, nb in enumerate(sim.neighbour_lists()):
+        nb = nb[nb != a]
+        r = s.x[a] - s.x[nb]
+        r -= L_box * np.round(r / L_box)  # minimum image (every axis periodic)
+        d = np.linalg.norm(r, axis=1)
+        gW = (dw_np(d, sim.h, sim.dim) / d)[:, None] * r
+        A[a] = np.einsum("b,bi,bj->ij", sim.mass / s.rho[nb], r, gW)
+    return A
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_the_corrected_gradient_is_exact_for_a_linear_field(dim):
+    """On a jittered periodic lattice (0.25 dx) every support is full and L_a = beta (-A_a)^-1 + (1 - beta) I,
+    beta = clamp((det(-A_a) - 0.5) / 0.35, 0, 1); where beta = 1, sum_b V_b r_ab (x) L_a grad W_ab = -I: the
+    corrected gradient of a linear field is exact (the plain sums are off by up to 20 % of I here)."""
+    from solver.terms import KGC_DET_FULL, KGC_DET_OFF
+    counts = (10, 10) if dim == 2 else (8, 8, 8)
+    sim = Simulation(scene.periodic_box(counts, dx=DX, jitter=0.25, seed=3), Params(kernel_correction=True))
+    A = _moments(sim)
+    L = sim._by_id(sim.L).astype(np.float64)
+    beta = np.clip((np.linalg.det(-A) - KGC_DET_OFF) / (KGC_DET_FULL - KGC_DET_OFF), 0.0, 1.0)
+    expected = beta[:, None, None] * np.linalg.inv(-A) + (1.0 - beta[:, None, None]) * np.eye(dim)
+    assert np.abs(A + np.eye(dim)).max() > 0.05  # the plain kernel gradient is not exact here
+    assert np.allclose(L, expected, atol=2e-5)
+    whole = beta == 1.0
+    assert whole.sum() > 0.5 * len(beta)
+    assert np.allclose(np.einsum("aij,ajk->aik", A[whole], np.transpose(L[whole], (0, 2, 1))), -np.eye(dim), atol=2e-5)
+
+
+def test_the_correction_fades_out_where_the_support_is_cut():
+    """The surface layer of a tank away from its side walls (det(-A) = 0.39) keeps grad W: L = I; a particle
+    three layers down and away from the walls has the whole correction, that of the square lattice."""
+    sc = scene.tank_at_rest(0.02)
+    sim = Simulation(sc, Params(kernel_correction=True))
+    s = sim.snapshot()
+    L = sim._by_id(sim.L)
+    f = s.fluid
+    inner = f & (s.x[:, 0] > s.x[f, 0].min() + 3 * sc.dx) & (s.x[:, 0] < s.x[f, 0].max() - 3 * sc.dx)
+    top = inner & (s.x[:, 1] > s.x[f, 1].max() - 0.5 * sc.dx)  # away from the side walls
+    deep = inner & (s.x[:, 1] < s.x[f, 1].max() - 2.5 * sc.dx) & (s.x[:, 1] > 3 * sc.dx)
+    assert top.sum() > 5 and deep.sum() > 5
+    assert np.allclose(L[top], np.eye(2), atol=1e-6)
+    # the square lattice's -A = 1.0105 I (h = 1.3 dx), less the hydrostatic compression's share of V_b = m / rho_b
+    assert np.allclose(L[deep], np.eye(2) / 1.0105, atol=0.01) and np.abs(L[deep][:, 0, 1]).max() < 1e-5
+
+
+def _shear_wave_amplitude(kernel_correction, t_end=1.0, excess=1e-3):
+    """u_x = U sin(k y) in a periodic box under a uniform pressure (rho = rho0 (1 + excess): p = 100 Pa),
+    inviscid but for water's viscosity and without SPS: the amplitude of the sin(k y) mode at t_end over U."""
+    U = 0.05
+    sc, k = sine_wave((NX, 32), along=1)
+    sc.v *= U
+    sc.rho[:] = sc.rho0 * (1.0 + excess)
+    sim = Simulation(sc, Params(method="sph", visc_mult=1.0, delta_sph=0.0, kernel_correction=kernel_correction))
+    sim.advance_to(t_end)
+    s = sim.snapshot()
+    return float(2.0 * np.mean(s.v[:, 0] * np.sin(k * s.x[:, 1]))) / U
+
+
+def test_a_pressurised_lattice_holds_a_shear_wave_only_with_the_corrected_gradient():
+    """The continuum keeps the wave: viscous decay exp(-nu k^2 t) = 0.9996 at 1 s. With grad W the lattice under
+    100 Pa resists the shear like an elastic solid (its pressure stress 2 p A_xy grows with the shear strain;
+    A_xy = 0.07 gamma at h = 1.3 dx) and the wave falls to 0.57 of its amplitude in 1 s; with L grad W it keeps
+    0.998 (measured)."""
+    assert _shear_wave_amplitude(True) > 0.99
+    assert _shear_wave_amplitude(False) < 0.7
