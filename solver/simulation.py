@@ -223,8 +223,11 @@ class Simulation(LanePasses):
         self.xs_n, self.xs_g = F.vector(d, real, N), F.vector(d, real, N)
         self.nu_t = F.scalar(real, Nl)
         self.tau_r2 = F.matrix(d, d, real, Nl)  # T / rho^2 of the SPS stress (present)
-        self.L = F.matrix(d, d, real, N)  # the kernel-gradient correction L_a (physics.md 4.5), fluid, cell order
-        self.L_valid = False  # L holds the current positions' correction
+        # the kernel-gradient correction L_a (physics.md 4.5), fluid: L in cell order, as the passes read it; L_n
+        # as the force pass computes it for the next step, from the positions of its own
+        self.L, self.L_n = F.matrix(d, d, real, N), F.matrix(d, d, real, N)
+        self.L_valid = False  # L holds a correction for these particles (the last step's positions or these)
+        self.L_next = False  # a force pass wrote L_n since the last sort
         self.p_r2 = F.scalar(real, Nl)  # p / rho^2
         self.inv_rho = F.scalar(real, Nl)  # 1 / rho
         self.v_ghost = F.vector(d, real, N)
@@ -293,6 +296,7 @@ class Simulation(LanePasses):
         if self.params.kernel_correction:
             self._ensure_correction()
             self._forces(nu_m, use_sps, div_v, eps_xsph, delta_coeff, one_pass | WITH_KGC, stats)
+            self.L_next = True
         else:
             self._forces_family(nu_m, use_sps, div_v, eps_xsph, delta_coeff, one_pass, stats)
 
@@ -305,8 +309,10 @@ class Simulation(LanePasses):
             self._update_family(dt, eps_xsph, delta_coeff, stats)
 
     def _ensure_correction(self):
-        """L for the current positions (physics.md 4.5): _sort computes it where the correction is on, so this
-        only runs after the correction is switched on between two steps."""
+        """L for the current positions (physics.md 4.5) where the sort brought none: at the first step, after a
+        load, after the correction was switched on. Otherwise each force pass computes L_n from its positions in
+        the same neighbour loop, and the sort carries it into L for the next step: a lag of one step, which leaves
+        the momentum and the energy exact (they need L_a + L_b and the shared gradient, not L's positions)."""
         if not self.L_valid:
             self._correction_k()
             self.L_valid = True
@@ -380,7 +386,7 @@ class Simulation(LanePasses):
         self.acc.fill(0.0)
         if self.nw > 0:
             self.wgrid.build(self.x_n, self.nw)
-            self._gather(self.wgrid.perm, self.nf, self.nw, False, True, True, False)  # walls: no Verlet state
+            self._gather(self.wgrid.perm, self.nf, self.nw, False, True, True, False, False)  # walls: no Verlet state
             cells = np.flatnonzero(np.diff(self.wgrid.cell_start.to_numpy()[: self.wgrid.n_cells + 1]) > 0)
             self.wall_cells.from_numpy(np.pad(cells.astype(np.int32), (0, self.wall_cells.shape[0] - len(cells))))
             self.n_wall_cells = len(cells)
@@ -400,6 +406,8 @@ class Simulation(LanePasses):
             self._update(0.0, 0.0, 0.0, self.stats)
             self._copy_prev()
             self._sort()
+        if self.params.kernel_correction:  # a loaded state's L from its own positions (read-outs, tests)
+            self._ensure_correction()
 
     @ti.kernel
     def _set_wall_pressure(self, p: ti.types.ndarray()):
@@ -428,10 +436,10 @@ class Simulation(LanePasses):
         with_prev = self.params.integrator == "verlet" or self.verlet_steps > 0
         # grad v travels only when the last pass wrote it (Verlet steps of sph and xsph do not: grad_valid); the
         # XSPH displacement only where it is in use
-        self._gather(self.fgrid.perm, 0, self.nf, with_prev, self.grad_valid, after_load, self._xsph_on())
-        self.L_valid = False
-        if self.params.kernel_correction:  # the new positions' L, for the next step
-            self._ensure_correction()
+        # L travels when a force pass with the kernel correction wrote it (else it is computed when a pass needs it)
+        with_L = self.params.kernel_correction and self.L_next and not after_load
+        self._gather(self.fgrid.perm, 0, self.nf, with_prev, self.grad_valid, after_load, self._xsph_on(), with_L)
+        self.L_valid, self.L_next = with_L, False
 
     def _xsph_on(self) -> bool:
         return self.params.method == "xsph" and self.params.xsph_eps > 0
@@ -449,7 +457,7 @@ class Simulation(LanePasses):
 
     @ti.kernel
     def _gather(self, perm: ti.template(), base: ti.i32, n: ti.i32, with_prev: ti.template(),
-                with_grad: ti.template(), with_const: ti.template(), with_xs: ti.template()):
+                with_grad: ti.template(), with_const: ti.template(), with_xs: ti.template(), with_L: ti.template()):
         """Particles base .. base + n - 1 from the *_n buffers into cell order. with_const: mass and kind too (a
         load; every fluid particle has the same, so a step's sort leaves them, and the steps do not write them)."""
         ti.loop_config(serialize=self.serial_light)
@@ -470,6 +478,8 @@ class Simulation(LanePasses):
                 self.rho_prev[i] = self.rho_prev_n[j]
             if ti.static(with_xs):
                 self.xs_g[i] = self.xs_n[j]
+            if ti.static(with_L):
+                self.L[i] = self.L_n[j]
             p = eos.pressure(self.rho_n[j], self.rho0, self.B)  # eq. 16 (Adami walls: overwritten in _walls)
             self.p[i] = p
             self._pair_factors(i, 1.0 / self.rho_n[j])
@@ -646,7 +656,8 @@ class Simulation(LanePasses):
         WITH_DELTA the delta-SPH rate (4.2, fluid pairs only, as DualSPHysics). Fluid neighbours move with vel
         (v or v_n); walls enter continuity with their own velocity and the viscous terms and grad v with their
         ghost velocity, no-slip walls only (3.6); WITH_KGC: the pressure and continuity terms with the corrected
-        gradient of L_a and L_b (4.5). Also the fluid's share of ap and D (the rest is the walls')."""
+        gradient of L_a and L_b, and with WITH_FORCES the kernel moment A of the next step's L (4.5). Also the
+        fluid's share of ap and D (the rest is the walls')."""
         # compile-time constants (ti.static): kernel-scope locals of a multi-loop kernel would be
         # global temporaries, re-read from memory in every pair (measured: forces 14.2 ms -> 8.7 ms)
         support2 = ti.static((K.SUPPORT * self.h) ** 2)
@@ -656,6 +667,7 @@ class Simulation(LanePasses):
         av = ti.Vector.zero(float, self.dim)  # viscous: laminar + SPS
         D, D_diff = 0.0, 0.0
         G = ti.Matrix.zero(float, self.dim, self.dim)
+        A = ti.Matrix.zero(float, self.dim, self.dim)  # the kernel moment of L_n (WITH_KGC and WITH_FORCES)
         xs = ti.Vector.zero(float, self.dim)
         ap_f, D_f = ap, D
         for gi, grid in ti.static(self.grids):  # 0: fluid neighbours, 1: wall neighbours
@@ -671,6 +683,8 @@ class Simulation(LanePasses):
                             gWc = terms.corrected_gradient(L_a, self.L[b], gW)
                         if ti.static(on & WITH_FORCES):
                             ap += terms.pressure(m, pa_r2, self.p_r2[b], gWc)
+                            if ti.static(on & WITH_KGC):
+                                A += terms.kernel_moment(m * self.inv_rho[b], r_ab, gW)
                         if ti.static(gi == 0):
                             v_ab = va - vel[b]
                             D += terms.continuity(m, v_ab, gWc)
@@ -699,7 +713,7 @@ class Simulation(LanePasses):
                                     av += terms.sps_stress(m, Ta_r2, self.tau_r2[b], gW)  # T of a wall: 0
             if ti.static(gi == 0):
                 ap_f, D_f = ap, D
-        return ap, av, D, D_diff, G, xs, ap_f, D_f
+        return ap, av, D, D_diff, G, xs, ap_f, D_f, A
 
     @ti.func
     def _correction_of(self, a, on: ti.template()):
@@ -742,7 +756,7 @@ class Simulation(LanePasses):
             # (read from the argument buffer in every pair otherwise: forces 14.2 ms -> 8.7 ms at 40k)
             nu, sps, dv, eps, dc = nu_m, use_sps, div_v, eps_xsph, delta_coeff
             va, inv_rho_a = self.v[a], self.inv_rho[a]
-            ap, av, D, D_diff, G, xs, ap_f, D_f = self._pair_sums(
+            ap, av, D, D_diff, G, xs, ap_f, D_f, A = self._pair_sums(
                 self.x[a], va, self.v, self.rho[a], self.p_r2[a], inv_rho_a, self.tau_r2[a], nu, sps, dc,
                 self._correction_of(a, one_pass), WITH_FORCES | one_pass)
             pa_r2 = self.p_r2[a]
@@ -757,6 +771,8 @@ class Simulation(LanePasses):
                 self.grad_v_n[a] = G
             if ti.static(one_pass & WITH_XSPH):
                 self.xs[a] = xs
+            if ti.static(one_pass & WITH_KGC):  # L for the next step, from these positions
+                self.L_n[a] = terms.kernel_correction(A, self.dim)
             a_tot = acc + ti.Vector(self.body)
             self.acc[a] = a_tot
             ti.atomic_max(self.red[A_MAX][None], acc.norm())
@@ -800,7 +816,7 @@ class Simulation(LanePasses):
             dt_, eps, dc = dt, eps_xsph, delta_coeff  # loop-local copies of the arguments (see _forces)
             xa, rho_a, pa_r2 = self.x[a], self.rho[a], self.p_r2[a]
             va1 = self.v_n[a]
-            _, _, D, D_diff, G, xs, _, D_f = self._pair_sums(xa, va1, self.v_n, rho_a, pa_r2, 0.0, self.tau_r2[a],
+            _, _, D, D_diff, G, xs, _, D_f, _A = self._pair_sums(xa, va1, self.v_n, rho_a, pa_r2, 0.0, self.tau_r2[a],
                                                              0.0, 0, dc, self._correction_of(a, on), on)
             rho1 = rho_a + dt_ * (D + D_diff)
             self.drho[a] = D + D_diff  # the density rate applied (overwrites _forces' kinematic one)
