@@ -314,7 +314,11 @@ class Simulation(LanePasses):
         the same neighbour loop, and the sort carries it into L for the next step: a lag of one step, which leaves
         the momentum and the energy exact (they need L_a + L_b and the shared gradient, not L's positions)."""
         if not self.L_valid:
-            self._correction_k()
+            # a force pass gives L_n (the one a step compiles; its forces are not used, and L = 0 in them at first)
+            c = self._coefficients()
+            self._forces(c["nu_m"], c["use_sps"], c["div_v"], c["eps_xsph"], c["delta_coeff"],
+                         c["one_pass"] | WITH_KGC, self.stats)
+            self._take_correction()
             self.L_valid = True
 
     # ------------------------------------------------------------ parameters
@@ -724,23 +728,10 @@ class Simulation(LanePasses):
         return L_a
 
     @ti.kernel
-    def _correction_k(self):
-        """L_a of every active fluid particle from its fluid and wall neighbours (physics.md 4.5)."""
-        support2 = ti.static((K.SUPPORT * self.h) ** 2)
-        tiny2 = ti.static(1e-12 * self.h * self.h)
-        m = ti.static(self.mass)
-        for a in range(self.fgrid.n_active[None]):
-            xa = self.x[a]
-            A = ti.Matrix.zero(float, self.dim, self.dim)
-            for gi, grid in ti.static(self.grids):
-                c = grid.cell_coord(xa)
-                for s in range(grid.n_segments):
-                    b0, b1 = grid.segment(c, s)
-                    for b in range(b0, b1):
-                        r_ab, r2, q, F, inv_r2e = self._pair_geometry(grid, xa, b)
-                        if tiny2 < r2 < support2:
-                            A += terms.kernel_moment(m * self.inv_rho[b], r_ab, F * r_ab)
-            self.L[a] = terms.kernel_correction(A, self.dim)
+    def _take_correction(self):
+        """L := L_n, the force pass's L of the current positions (physics.md 4.5)."""
+        for a in range(self.nf):
+            self.L[a] = self.L_n[a]
 
     @ti.kernel
     def _forces(self, nu_m: float, use_sps: ti.i32, div_v: ti.i32, eps_xsph: float, delta_coeff: float,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import taichi as ti
 
-from solver import Params, Simulation, scene
+from solver import Params, Simulation, backend, scene
 
 
 def _run(sim, steps=5):
@@ -24,7 +24,8 @@ def _fields(sim):
 def test_a_collected_simulations_fields_serve_the_next_one_as_new_fields_would():
     """The second Simulation of a layout runs on the first one's fields once that is collected, and its run is
     the same, bit for bit, as on new fields: the fields it takes over are zeroed as Taichi allocates them."""
-    gc.collect()  # an earlier test's Simulation of this layout, collected only now, would be taken over first
+    gc.collect()  # earlier tests' collected Simulations of this layout would be taken over before the first's
+    backend.Fields._free.clear()
     sc = scene.dam_break(0.0146)
     first = Simulation(sc, Params(method="present"))
     fresh_run = _run(first)
