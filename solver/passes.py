@@ -10,8 +10,8 @@ ONE_PASS, WITH_GRAD, WITH_XSPH, WITH_DELTA, WITH_SPS = 1, 2, 4, 8, 16
 # of the lane pass's forces, only the inviscid part (pressure, continuity, XSPH, delta-SPH) or only the viscous
 # part (laminar, SPS, grad v): the lane force pass sums them in two loops where the SPS stress or grad v is on
 WITH_FORCES, ONLY_INVISCID, ONLY_VISCOUS = 32, 64, 128
-# the pressure force and the continuity equation with the corrected kernel gradient (physics.md 4.5; the passes
-# over particles only: with it on, a simulation with lanes runs those)
+# the pressure force of fluid pairs with the corrected kernel gradient (physics.md 4.5; the force pass over
+# particles only: with it on, a simulation with lanes runs the passes over particles)
 WITH_KGC = 256
 
 # slots of the reduction vector `stats`:
@@ -35,12 +35,15 @@ R_VISC, R_DIVV, R_WALL = 20, 21, 22
 # the change [J] of the dbc walls' stored energy that the fluid's XSPH displacement causes (walls' state kernel):
 # the walls' continuity sees the velocity the fluid moves with, v + eps x^, and this share is XSPH's work
 DE_STORED_XSPH = 23
-N_STATS = 24
+# m a_k . v^n, m a_k . a and m a_k . v^{n-1} of the kernel correction's part of the pressure force (force pass with
+# it on): the work continuity does not balance (physics.md 4.5)
+P_KGC, Q_KGC, R_KGC = 24, 25, 26
+N_STATS = 27
 # the reductions of the checks of step n+1 (update)
 NEXT_SLOTS = (RHO_ERR, CHECKSUM, N_OUT, N_IN_WALL, WALL_DEPTH, RHO_COMP)
 # the reductions a force pass writes
 FORCE_SLOTS = (A_MAX, V_MAX, NU_MAX, P_VISC, P_DIVV, P_WALL, P_WALL_IE, P_DELTA, P_XSPH, Q_VISC, Q_DIVV, Q_WALL,
-               R_VISC, R_DIVV, R_WALL)
+               R_VISC, R_DIVV, R_WALL, P_KGC, Q_KGC, R_KGC)
 
 
 

@@ -55,7 +55,8 @@ from .integrator import DT_COLLAPSE, RHO_ERROR_LIMIT, VERLET_EULER_EVERY, adapti
 from .lanes import LANES, LanePasses
 from .params import Params
 from .passes import (A_MAX, ADAMI, CHECKSUM, booked_work, DBC, DE_STORED, DE_STORED_XSPH, FORCE_SLOTS, N_IN_WALL, NEXT_SLOTS, RHO_COMP, N_OUT, N_STATS, NU_MAX, ONE_PASS,
-                     P_DELTA, P_DIVV, P_VISC, P_WALL, P_WALL_IE, P_XSPH, Q_DIVV, Q_VISC, Q_WALL, R_DIVV, R_VISC, R_WALL,
+                     P_DELTA, P_DIVV, P_KGC, P_VISC, P_WALL, P_WALL_IE, P_XSPH, Q_DIVV, Q_KGC, Q_VISC, Q_WALL, R_DIVV, R_KGC,
+                     R_VISC, R_WALL,
                      RHO_ERR, RHO_WALL_ERR,
                      V_MAX, WALL_CODE, WALL_DEPTH, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_KGC, WITH_XSPH)
 from .scene import FLUID, LOST, WALL, Scene
@@ -77,7 +78,7 @@ LANE_X_SPLIT = 4
 SERIAL_LIGHT_MAX_FLUID = 20_000
 MAX_LOST_FRACTION = 1e-3  # default share of the fluid that may be lost before a run counts as diverged
 # the energy audit's works (physics.md 3.4.2); wall_stress: the log-law bed's (solver/wall_function.py)
-WORKS = ("viscous", "div_v", "walls", "delta_sph", "xsph", "lost", "wall_stress")
+WORKS = ("viscous", "div_v", "walls", "delta_sph", "xsph", "lost", "wall_stress", "kernel_correction")
 
 
 @dataclass
@@ -301,10 +302,10 @@ class Simulation(LanePasses):
             self._forces_family(nu_m, use_sps, div_v, eps_xsph, delta_coeff, one_pass, stats)
 
     def _update_pass(self, dt, eps_xsph, delta_coeff, stats):
-        """The update pass of the chosen family; with the kernel correction on, the one over particles."""
+        """The update pass of the chosen family; with the kernel correction on, the one over particles (it needs
+        no L: continuity keeps grad W, physics.md 4.5)."""
         if self.params.kernel_correction:
-            self._ensure_correction()
-            self._update(dt, eps_xsph, delta_coeff, stats, WITH_KGC)
+            self._update(dt, eps_xsph, delta_coeff, stats)
         else:
             self._update_family(dt, eps_xsph, delta_coeff, stats)
 
@@ -659,9 +660,10 @@ class Simulation(LanePasses):
         3.4); always the continuity rate D (3.3); WITH_GRAD grad v (3.5); WITH_XSPH the XSPH sum (2);
         WITH_DELTA the delta-SPH rate (4.2, fluid pairs only, as DualSPHysics). Fluid neighbours move with vel
         (v or v_n); walls enter continuity with their own velocity and the viscous terms and grad v with their
-        ghost velocity, no-slip walls only (3.6); WITH_KGC: the pressure and continuity terms with the corrected
-        gradient of L_a and L_b, and with WITH_FORCES the kernel moment A of the next step's L (4.5). Also the
-        fluid's share of ap and D (the rest is the walls')."""
+        ghost velocity, no-slip walls only (3.6); WITH_KGC (with WITH_FORCES): the pressure force of fluid pairs
+        with the corrected gradient of L_a and L_b, its part ak from the correction (the audit's work), and the
+        kernel moment A of the next step's L (4.5); continuity keeps grad W. Also the fluid's share of ap and D
+        (the rest is the walls')."""
         # compile-time constants (ti.static): kernel-scope locals of a multi-loop kernel would be
         # global temporaries, re-read from memory in every pair (measured: forces 14.2 ms -> 8.7 ms)
         support2 = ti.static((K.SUPPORT * self.h) ** 2)
@@ -672,6 +674,7 @@ class Simulation(LanePasses):
         D, D_diff = 0.0, 0.0
         G = ti.Matrix.zero(float, self.dim, self.dim)
         A = ti.Matrix.zero(float, self.dim, self.dim)  # the kernel moment of L_n (WITH_KGC and WITH_FORCES)
+        ak = ti.Vector.zero(float, self.dim)  # the corrected gradient's part of ap (WITH_KGC and WITH_FORCES)
         xs = ti.Vector.zero(float, self.dim)
         ap_f, D_f = ap, D
         for gi, grid in ti.static(self.grids):  # 0: fluid neighbours, 1: wall neighbours
@@ -682,16 +685,18 @@ class Simulation(LanePasses):
                     r_ab, r2, q, F, inv_r2e = self._pair_geometry(grid, xa, b)
                     if tiny2 < r2 < support2:
                         gW = F * r_ab
-                        gWc = gW  # the gradient of the pressure and continuity terms
-                        if ti.static((on & WITH_KGC) and gi == 0):  # fluid pairs; wall pairs keep grad W (4.5)
-                            gWc = terms.corrected_gradient(L_a, self.L[b], gW)
                         if ti.static(on & WITH_FORCES):
-                            ap += terms.pressure(m, pa_r2, self.p_r2[b], gWc)
-                            if ti.static(on & WITH_KGC):
+                            if ti.static((on & WITH_KGC) and gi == 0):  # fluid pairs; wall pairs keep grad W (4.5)
+                                gWc = terms.corrected_gradient(L_a, self.L[b], gW)
+                                ap += terms.pressure(m, pa_r2, self.p_r2[b], gWc)
+                                ak += terms.pressure(m, pa_r2, self.p_r2[b], gWc - gW)
+                            else:
+                                ap += terms.pressure(m, pa_r2, self.p_r2[b], gW)
+                            if ti.static(on & WITH_KGC):  # A over fluid and wall neighbours
                                 A += terms.kernel_moment(m * self.inv_rho[b], r_ab, gW)
                         if ti.static(gi == 0):
                             v_ab = va - vel[b]
-                            D += terms.continuity(m, v_ab, gWc)
+                            D += terms.continuity(m, v_ab, gW)
                             if ti.static(on & WITH_FORCES):
                                 av += terms.laminar(m, nu, inv_rho_a + self.inv_rho[b], F * r2, inv_r2e, v_ab)
                                 if sps != 0:
@@ -705,7 +710,7 @@ class Simulation(LanePasses):
                                                                   ti.Vector(self.rho_h_grad).dot(r_ab), F * r2,
                                                                   inv_r2e, dc)
                         else:
-                            D += terms.continuity(m, va - self.v[b], gWc)  # the wall's own velocity (3.6)
+                            D += terms.continuity(m, va - self.v[b], gW)  # the wall's own velocity (3.6)
                             if self.kind[b] == WALL:  # no-slip: the ghost velocity; free-slip walls stay out
                                 v_ag = va - self.v_ghost[b]
                                 if ti.static(on & WITH_FORCES):
@@ -717,7 +722,7 @@ class Simulation(LanePasses):
                                     av += terms.sps_stress(m, Ta_r2, self.tau_r2[b], gW)  # T of a wall: 0
             if ti.static(gi == 0):
                 ap_f, D_f = ap, D
-        return ap, av, D, D_diff, G, xs, ap_f, D_f, A
+        return ap, av, D, D_diff, G, xs, ap_f, D_f, A, ak
 
     @ti.func
     def _correction_of(self, a, on: ti.template()):
@@ -747,7 +752,7 @@ class Simulation(LanePasses):
             # (read from the argument buffer in every pair otherwise: forces 14.2 ms -> 8.7 ms at 40k)
             nu, sps, dv, eps, dc = nu_m, use_sps, div_v, eps_xsph, delta_coeff
             va, inv_rho_a = self.v[a], self.inv_rho[a]
-            ap, av, D, D_diff, G, xs, ap_f, D_f, A = self._pair_sums(
+            ap, av, D, D_diff, G, xs, ap_f, D_f, A, ak = self._pair_sums(
                 self.x[a], va, self.v, self.rho[a], self.p_r2[a], inv_rho_a, self.tau_r2[a], nu, sps, dc,
                 self._correction_of(a, one_pass), WITH_FORCES | one_pass)
             pa_r2 = self.p_r2[a]
@@ -776,23 +781,27 @@ class Simulation(LanePasses):
             self.red[Q_VISC][None] += terms.power(m, a_tot, av)
             self.red[Q_DIVV][None] += terms.power(m, a_tot, a_div)
             self.red[Q_WALL][None] += terms.power(m, a_tot, ap - ap_f)
+            if ti.static(one_pass & WITH_KGC):  # the correction's work: not balanced by continuity's (4.5)
+                self.red[P_KGC][None] += terms.power(m, va, ak)
+                self.red[Q_KGC][None] += terms.power(m, a_tot, ak)
             if ti.static(one_pass & ONE_PASS):
                 v_prev = self.v_prev[a]
                 self.red[R_VISC][None] += terms.power(m, v_prev, av)
                 self.red[R_DIVV][None] += terms.power(m, v_prev, a_div)
                 self.red[R_WALL][None] += terms.power(m, v_prev, ap - ap_f)
+                if ti.static(one_pass & WITH_KGC):
+                    self.red[R_KGC][None] += terms.power(m, v_prev, ak)
             if ti.static(one_pass & ONE_PASS):  # this pass's density rate is the one applied
                 self.red[P_WALL_IE][None] += terms.internal_energy_rate(m, pa_r2, D - D_f)
                 self.red[P_DELTA][None] += terms.internal_energy_rate(m, pa_r2, D_diff)
                 self.red[P_XSPH][None] += terms.power(m, eps * xs, -ti.Vector(self.body))
         self._pack_stats(FORCE_SLOTS, stats)
 
-    def _update(self, dt, eps_xsph, delta_coeff, stats, kgc=0):
-        """_update_k; XSPH, delta-SPH and the kernel correction (kgc = WITH_KGC) on or off become its compile-time
-        options (as in the lane pass)."""
+    def _update(self, dt, eps_xsph, delta_coeff, stats):
+        """_update_k; XSPH and delta-SPH on or off become its compile-time options (as in the lane pass)."""
         self._update_k(dt, eps_xsph, delta_coeff,
-                       WITH_GRAD | (WITH_XSPH if eps_xsph != 0.0 else 0) | (WITH_DELTA if delta_coeff != 0.0 else 0)
-                       | kgc, stats)
+                       WITH_GRAD | (WITH_XSPH if eps_xsph != 0.0 else 0) | (WITH_DELTA if delta_coeff != 0.0 else 0),
+                       stats)
 
     @ti.kernel
     def _update_k(self, dt: float, eps_xsph: float, delta_coeff: float, on: ti.template(),
@@ -807,8 +816,9 @@ class Simulation(LanePasses):
             dt_, eps, dc = dt, eps_xsph, delta_coeff  # loop-local copies of the arguments (see _forces)
             xa, rho_a, pa_r2 = self.x[a], self.rho[a], self.p_r2[a]
             va1 = self.v_n[a]
-            _, _, D, D_diff, G, xs, _, D_f, _A = self._pair_sums(xa, va1, self.v_n, rho_a, pa_r2, 0.0, self.tau_r2[a],
-                                                             0.0, 0, dc, self._correction_of(a, on), on)
+            _, _, D, D_diff, G, xs, _, D_f, _A, _ak = self._pair_sums(xa, va1, self.v_n, rho_a, pa_r2, 0.0,
+                                                                   self.tau_r2[a], 0.0, 0, dc,
+                                                                   ti.Matrix.identity(float, self.dim), on)
             rho1 = rho_a + dt_ * (D + D_diff)
             self.drho[a] = D + D_diff  # the density rate applied (overwrites _forces' kinematic one)
             x1 = self.fgrid.wrap(xa + dt_ * (va1 + eps * xs))
@@ -973,7 +983,8 @@ class Simulation(LanePasses):
         span = self.dt + dt
         weight = 0.5 * span if leapfrog else dt
         works = tuple(booked_work(weight, leapfrog, float(st[p]), float(st[r]), float(st[q]))
-                      for p, r, q in ((P_VISC, R_VISC, Q_VISC), (P_DIVV, R_DIVV, Q_DIVV), (P_WALL, R_WALL, Q_WALL)))
+                      for p, r, q in ((P_VISC, R_VISC, Q_VISC), (P_DIVV, R_DIVV, Q_DIVV), (P_WALL, R_WALL, Q_WALL),
+                                      (P_KGC, R_KGC, Q_KGC)))
         if c["one_pass"]:
             euler = not leapfrog
             self._timed("update", self._advance_verlet, dt, span, c["eps_xsph"], 1 if euler else 0,
@@ -994,6 +1005,8 @@ class Simulation(LanePasses):
         w["div_v"] += works[1]
         w["walls"] += works[2] + weight * float(st[P_WALL_IE]) + de_stored
         w["delta_sph"] += weight * float(st[P_DELTA])
+        if self.params.kernel_correction:
+            w["kernel_correction"] += works[3]
         w["xsph"] += dt * float(st[P_XSPH]) + de_stored_xsph  # the positions move by dt
         if self.wall_fn is not None:
             w["wall_stress"] += self.wall_fn.work(weight, leapfrog)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from app import channel, config
-from solver import Params, Simulation, scene
+from solver import Params, Simulation, kernel, scene
 from solver.errors import ConfigError
 from solver.scene import FLUID, WALL
 
@@ -308,3 +308,31 @@ def test_the_kernel_correction_keeps_the_channel_sheared():
         assert not sim.lost_particles() and sim.max_wall_depth == 0.0
     assert shear[False] < 1.5 and shear[True] > 5.0
     assert abs(ub[True] - 1.0) < 0.02
+
+
+def _summation_to_evolved_density(sim, sc):
+    """mean(sum_b m W_ab) / mean(rho_a) over the fluid particles whose support lies inside the fluid
+    (3 dx above the bed, 4 dx below the surface; x periodic): 1 where the evolved density measures the packing."""
+    s = sim.snapshot()
+    f = s.kind == FLUID
+    x, rho, dx, L = s.x[f], s.rho[f], sc.dx, sc.info["length"]
+    inner = (x[:, 1] > 3 * dx) & (x[:, 1] < sc.info["depth"] - 4 * dx)
+    d = x[inner][:, None, :] - x[None, :, :]
+    d[..., 0] -= L * np.round(d[..., 0] / L)
+    rho_sum = (sim.mass * kernel.w_np(np.sqrt((d**2).sum(-1)), sim.h, 2)).sum(1)
+    return rho_sum.mean() / rho[inner].mean()
+
+
+@pytest.mark.slow
+def test_the_corrected_channel_keeps_its_packing_in_its_density():
+    """The 2D sub channel with the kernel correction, 2 L/U: continuity keeps grad W (physics.md 4.5), so the
+    evolved density follows the kernel sum of the packing, and the shear-driven repacking raises the pressure
+    that resists it. With the corrected gradient in continuity too, the density stayed while the packing
+    compacted: the kernel sum rose 1.35 % against it in 2 L/U (4.5 % in 6 L/U, with the surface 6.6 % lower);
+    with grad W it moved -0.02 %. Bound: 0.4 %."""
+    sc = scene.open_channel(dim=2, seed=1, depth=0.229, bulk_velocity=0.524, bed="log_law")
+    sim = Simulation(sc, Params(method="present", kernel_correction=True))
+    start = _summation_to_evolved_density(sim, sc)
+    sim.advance_to(2.0 * sc.info["length"] / sc.info["bulk_velocity"])
+    assert abs(_summation_to_evolved_density(sim, sc) / start - 1.0) < 0.004
+    assert sim.energy()["works"]["kernel_correction"] != 0.0  # its work is booked (physics.md 4.5)

@@ -20,8 +20,8 @@ def audit(sim, t_end, every):
 def test_the_dam_break_budget_closes_within_half_a_percent(kernel_correction):
     """present at its defaults (delta-SPH 0.1, dbc walls), 7.3 mm, to 1 s: |E - E0 - sum W| < 0.5 % of E0 at
     every 0.05 s; the viscous work is never positive; the walls do no net work (within 0.5 % of E0); no
-    fluid particle in a wall, none lost. With the kernel correction too: the pressure force and the
-    continuity equation share the corrected gradient, so it adds no work (physics.md 4.5)."""
+    fluid particle in a wall, none lost. With the kernel correction too: its part of the pressure force does
+    work that continuity (grad W) does not balance, booked as the work 'kernel_correction' (physics.md 4.5)."""
     sim = Simulation(scene.dam_break(0.0073), Params(method="present", kernel_correction=kernel_correction))
     rows = audit(sim, 1.0, 0.05)
     E0 = rows[0]["total_0"]

@@ -84,11 +84,15 @@ def test_the_symplectic_scheme_keeps_the_tank_at_rest(method):
 @pytest.mark.slow
 @pytest.mark.parametrize("method,integrator", [("sph", "verlet"), ("present", "verlet"), ("present", "symplectic")])
 def test_the_kernel_correction_keeps_the_tank_at_rest(method, integrator):
-    """The bounded rule for every method: with the corrected gradient the square lattice loses the stiffness
-    that the plain one gets from the pressure, and sph's noise after the packing's burst no longer decays
-    (measured RMS 1.04 % of sqrt(gH) at 0.5 s, 1.27 % at 1 s, coarse share 0.08; 1.45 % and 0.91 % without)."""
+    """The bounded rule for every method: with the corrected gradient in the pressure force the square lattice
+    loses the stiffness that the plain one gets from the pressure, and sph's noise after the packing's burst no
+    longer decays. The correction's work (physics.md 4.5: continuity keeps grad W, so that part of the force is
+    not balanced by the internal energy) is positive and booked. Measured at 1 s: RMS 1.90 % (present, Verlet),
+    1.86 % (present, symplectic), 1.19 % (sph) of sqrt(gH), coarse share 0.05 - 0.08, the correction's work
+    1.0e-3, 1.0e-3 and 3.9e-4 of E0."""
     rows, sim, H, L, coarse = run_tank(method, integrator=integrator, kernel_correction=True)
     check_holds("bounded", rows, sim, H, coarse)
+    assert sim.energy()["works"]["kernel_correction"] > 0.0
 
 
 @pytest.mark.slow
