@@ -34,8 +34,8 @@ class Params:
     div_v_term:  the present method's -v (div v) term of eq. 13 (3.4.1)
     delta_sph:   delta-SPH density diffusion coefficient (4.2; 0 = off); None -> the method's default
                  (DEFAULT_DELTA_SPH)
-    kernel_correction: the pressure force and the continuity equation with the corrected kernel gradient
-                 (3.9; Bonet & Lok 1999), for flows whose particle lattice would otherwise carry shear
+    kernel_correction: the pressure force with the corrected kernel gradient (4.5; Bonet & Lok 1999;
+                 continuity keeps grad W), for flows whose particle lattice would otherwise carry shear
     integrator:  'verlet' (DualSPHysics' one-pass Verlet of 3.7, an Euler step every VERLET_EULER_EVERY steps)
                  or 'symplectic' (3.7: two pair passes a step, the density from the new velocity)
     cfl:         factor on the acoustic time-step limit (3.7)

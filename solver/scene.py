@@ -192,7 +192,6 @@ def dam_break(dx: float = 0.004, h_factor: float = 1.3, dim: int = 2, column_wid
     _check_walls(walls)
     if across not in ("walls", "periodic"):
         raise ConfigError("scene.across", across, "'walls' or 'periodic'")
-    a = column_width
     if not 0 < column_width < tank_length:
         raise ConfigError("scene.column_width", column_width, f"> 0 and less than tank_length = {tank_length} m")
     if not 0 < column_height < tank_height:

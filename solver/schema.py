@@ -133,8 +133,8 @@ KEYS = (
         "delta-SPH density diffusion; null: the method's default (present 0.1, sph and xsph 0); "
         "0: the paper's verbatim equations", "4.2", nullable=True, live=True),
     Key("physics", "kernel_correction", bool, False, "true or false", None, "",
-        "the pressure force and the continuity equation with the corrected kernel gradient L_a grad W "
-        "(Bonet & Lok 1999): a settled particle lattice under pressure then resists no shear (the open channel)",
+        "the pressure force with the corrected kernel gradient L_a grad W (Bonet & Lok 1999; continuity keeps "
+        "grad W): a settled particle lattice under pressure then resists no shear (the open channel)",
         "4.5", live=True),
     Key("physics", "integrator", str, "verlet", f"one of {', '.join(INTEGRATORS)}", _choice(*INTEGRATORS), "",
         "verlet (one pair pass a step) or symplectic (two)", "3.7", live=True),
