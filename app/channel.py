@@ -41,7 +41,8 @@ Quantities (stats.json, profile.csv, series.csv):
     log-wake   the whole depth (y+ >= 30) against Coles' log-wake law u+ = ln(y+)/kappa + B
                + (2 Pi / kappa) sin^2(pi y / (2 H)), wake strength Pi = 0.2 (Nezu & Nakagawa 1993, open
                channels at high Reynolds number): the RMS of u+ - u+_log-wake
-    shear      u(0.9 H) - u(first bin), over u*_slope: a plug has 0, the log law ln(0.9 H / y_1) / kappa
+    shear      u(0.9 H) - u(first bin), over u*_slope: a plug has 0, the log law ln(0.9 H / y_1) / kappa (where
+               the top full bin lies below 0.9 H, u at that bin; shear_top_over_H says which height)
     u', v', w' RMS of u - <u>_xz(y, t) (the plane mean of the same snapshot, so that a drift of the
                bulk velocity is not counted as turbulence), / u*, against Nezu & Nakagawa's
                D exp(-y/H), D = 2.30, 1.27, 1.63, RMS difference over 0.1 <= y/H <= 0.9
@@ -361,10 +362,13 @@ def channel_statistics(snaps: list[dict], geom: dict, t_from: float | None = Non
     lw_sel = valid & (y_plus >= log_min_plus) & (y_m > 0) & np.isfinite(u_plus_lw)
     rms_log_wake = (float(np.sqrt(np.mean((u_plus[lw_sel] - u_plus_lw[lw_sel]) ** 2))) if lw_sel.any()
                     else float("nan"))
-    # not a plug: u(0.9 H) - u(first bin), u(0.9 H) interpolated between the valid bins
-    shear = float("nan")
-    if valid.sum() >= 2 and y_m[valid][-1] >= SHEAR_TOP * H:
-        shear = (float(np.interp(SHEAR_TOP * H, y_m[valid], u[valid])) - float(u[valid][0])) / us_slope
+    # not a plug: u(0.9 H) - u(first bin), u(0.9 H) interpolated between the valid bins; where the top valid bin
+    # lies lower (a sunk or rough surface leaves the bins near 0.9 H part-filled), u of the top valid bin, and
+    # the height used is reported beside it
+    shear, y_top = float("nan"), float("nan")
+    if valid.sum() >= 2:
+        y_top = min(SHEAR_TOP * H, float(y_m[valid][-1]))
+        shear = (float(np.interp(y_top, y_m[valid], u[valid])) - float(u[valid][0])) / us_slope
     eta_y = np.exp(-y_m / H)
     nn = [D * eta_y for D in NEZU_NAKAGAWA]
     rms_plus = [r / us_ref for r in (u_rms, v_rms, w_rms)]
@@ -413,8 +417,8 @@ def channel_statistics(snaps: list[dict], geom: dict, t_from: float | None = Non
         "loglaw_rms": rms_log[ustar], "loglaw_rms_by_u_star": rms_log,
         "loglaw_rms_whole_depth_by_u_star": rms_whole,
         "log_wake": {"pi": WAKE_PI, "rms": rms_log_wake, "bins": int(lw_sel.sum())},
-        "shear_over_u_star": shear, "shear_log_law_over_u_star":
-            math.log(SHEAR_TOP * H / y_m[first]) / kappa if valid.any() and y_m[first] > 0 else float("nan"),
+        "shear_over_u_star": shear, "shear_top_over_H": y_top / H, "shear_log_law_over_u_star":
+            math.log(y_top / y_m[first]) / kappa if valid.sum() >= 2 and y_m[first] > 0 else float("nan"),
         "intensities": intensity,
         "surface_elevation_over_H": H / H0, "surface_roughness": float(np.sqrt(np.nanmean(eta_win ** 2))),
         "surface_roughness_over_H": float(np.sqrt(np.nanmean(eta_win ** 2))) / H,
@@ -636,7 +640,7 @@ def format_summary(s: dict) -> str:
         f"log law: RMS deviation {s['loglaw_rms']:.4g} in u+ over {s['log_region']['bins']} bins "
         f"(u*_{s['u_star_used']}; first bin y+ = {s['first_bin_y_plus']:.3g}); whole depth against the log-wake "
         f"law (Pi = {s['log_wake']['pi']:g}): {s['log_wake']['rms']:.4g} over {s['log_wake']['bins']} bins",
-        f"shear: u(0.9 H) - u(first bin) = {s['shear_over_u_star']:.3g} u*_slope (log law "
+        f"shear: u({s['shear_top_over_H']:.3g} H) - u(first bin) = {s['shear_over_u_star']:.3g} u*_slope (log law "
         f"{s['shear_log_law_over_u_star']:.3g}, a plug 0)",
     ]
     it = s["intensities"]

@@ -188,6 +188,12 @@ def test_wall_model_u_star_log_wake_and_shear_of_a_known_profile():
     assert s["log_wake"]["rms"] < 1e-9 and s["log_wake"]["bins"] == ny and s["loglaw_rms"] > 0.01
     s = channel.channel_statistics(_synthetic(us, H, ny=ny, profile=lambda y: 0 * y + 20 * us), geom)["summary"]
     assert abs(s["shear_over_u_star"]) < 1e-9
+    # four bins: the top one's centre, 0.875 H, lies below 0.9 H; the shear is taken there and says so
+    geom4 = {**_geom(us, H, 16, 4, 8), "bed": "log_law", "bed_roughness": 0.0, "h": 1.3 * H / 4}
+    s = channel.channel_statistics(_synthetic(us, H, ny=4), geom4)["summary"]
+    assert s["shear_top_over_H"] == pytest.approx(0.875, rel=1e-9)
+    assert s["shear_over_u_star"] == pytest.approx(math.log(7.0) / 0.41, rel=0.01)
+    assert s["shear_log_law_over_u_star"] == pytest.approx(math.log(7.0) / 0.41, rel=1e-12)
     # a no-slip run has no wall model
     assert math.isnan(channel.channel_statistics(_synthetic(us, H, ny=ny), _geom(us, H, 16, ny, 8))["summary"][
         "u_star_wall_model"])
