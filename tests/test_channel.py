@@ -299,7 +299,7 @@ def test_the_kernel_correction_keeps_the_channel_sheared():
     """The 2D sub channel at dx = H/10 (log-law bed) from its log-law start, 1 L/U: with grad W the particle
     lattice carries the bed's stress like a solid and the profile flattens into a plug (measured
     u(0.9 H) - u(first layer) = 0.7 u*, the log law's 6.9 at the start); with the corrected gradient it stays
-    sheared (7.7 u* measured) and keeps its bulk velocity (0.995 U). physics.md 3.9, docs/channel.md."""
+    sheared (7.3 u* measured) and keeps its bulk velocity (0.995 U). physics.md 4.5, docs/channel.md."""
     shear, ub = {}, {}
     for kc in (False, True):
         sc = scene.open_channel(dim=2, seed=1, depth=0.229, bulk_velocity=0.524, bed="log_law")
