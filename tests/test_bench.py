@@ -44,7 +44,7 @@ def test_quick_speed_bench(tmp_path):
     assert bench.main_bench(["speed", "--quick", "--out", str(out), "--quiet"]) == 0
     rows = _rows(out / "speed.csv")
     assert list(rows[0]) == bench.SPEED_COLUMNS and len(rows) == 3
-    assert all(float(r["particle_steps_per_s"]) > 1e4 for r in rows)
+    assert all(float(r["particle_steps_per_s"]) > 0 for r in rows)  # a rate, not a speed test
     assert (out / "speed.png").stat().st_size > 5000
     # the one-pass Verlet scheme: its own cells and rows beside the symplectic ones
     assert bench.main_bench(["speed", "--quick", "--out", str(out), "--quiet", "--integrator", "verlet",

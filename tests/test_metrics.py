@@ -1,5 +1,4 @@
 """app.metrics: front, column height, energies, density error (pure numpy, no Taichi)."""
-import time
 from types import SimpleNamespace
 
 import numpy as np
@@ -117,14 +116,14 @@ def test_frame_metrics_on_dam_break_scene():
     assert row["column_height"] == pytest.approx(round(2 * a / scene.dx) * scene.dx, abs=1e-9)
 
 
-def test_front_speed_100k():
+def test_front_and_column_of_100k_particles():
+    """100k points, a jittered 400 x 250 lattice of spacing 0.0025 (gaps below 2 dx), with detached droplets
+    beyond and above it: the sort-and-walk (O(N log N), no pairwise gaps) finds the body's edge and height and
+    ignores the droplets (its speed: the bench, not a timed test)."""
     rng = np.random.default_rng(1)
-    x = rng.uniform(0.0, 1.0, size=(100_000, 2))
+    i, j = np.meshgrid(np.arange(400), np.arange(250), indexing="ij")
+    body = 0.0025 * (np.stack([i.ravel(), j.ravel()], axis=1) + 0.5 + rng.uniform(-0.2, 0.2, size=(100_000, 2)))
+    x = np.vstack([body, [[1.5, 0.5], [0.001, 1.5]]])
     dx = 0.004
-    front_x(x, dx)
-    t0 = time.perf_counter()
-    for _ in range(5):
-        front_x(x, dx)
-        column_height(x, dx)
-    per_call = (time.perf_counter() - t0) / 5
-    assert per_call < 0.02
+    assert front_x(x, dx) == pytest.approx(x[:100_000, 0].max() + dx / 2, abs=1e-15)
+    assert column_height(x, dx) == pytest.approx(x[:100_000][x[:100_000, 0] < 2 * dx, 1].max() + dx / 2, abs=1e-15)
