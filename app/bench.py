@@ -1,6 +1,7 @@
 """Speed against accuracy, and stability where methods fail: `sph-app bench speed|accuracy|stability`.
 
     sph-app bench speed     [--quick] [--out DIR] [--methods ...] [--threads N]
+    sph-app bench overhead  [--quick] [--out DIR] [--threads N]
     sph-app bench accuracy  [--quick] [--out DIR] [--dx 0.0073 --dx 0.005 ...] [--t-end 0.3]
     sph-app bench stability [--quick] [--out DIR] [--dx ...] [--visc 1,3,10,30,100] [--t-end 1.0]
 
@@ -10,7 +11,7 @@ results are DIR/<bench>.csv and DIR/<bench>.png.
 
 speed: particle-steps per second (fluid particles x steps / wall seconds, the first
 step and its JIT compile excluded) and wall seconds per simulated second against the
-fluid particle count, per method, at the sizes issue 2 asks for. 2D: the dam break
+fluid particle count, per method, from 800 to 161k fluid particles. 2D: the dam break
 developed with sph to t = 0.4 s (past the far-wall impact) at dx = a/71 = 2.06 mm (10k
 fluid particles), split 2 x 2 per level for 40k and 161k (developed-flow geometry without
 simulating each size to 0.4 s). 3D: the column periodic across, 12 particles across, about
@@ -20,6 +21,10 @@ Beside each cell, a fixed compute-bound loop is timed before and after it (machi
 the VM's speed of that minute, to read the cell's rate against.
 Also the Taichi compile time cold (empty offline cache, a fresh process) and warm,
 and the cost per phase (prepass, forces, update, sort, rendering) at one size.
+
+overhead: the fixed cost of a step (kernel launches, syncs, Python), the intercept of the step time of sph
+on the dam break at 50, 200 and 800 fluid particles (the default Verlet scheme), as DIR/overhead.csv and
+DIR/overhead_<T>threads.json.
 """
 from __future__ import annotations
 
@@ -270,6 +275,42 @@ def bench_speed(out: Path, quick: bool, methods, threads, fresh: bool, quiet: bo
     return summary
 
 
+OVERHEAD_DXS = (0.0292, 0.0146, 0.0073)  # the dam break at a / 5, a / 10, a / 20: 50, 200, 800 fluid particles
+OVERHEAD_STEPS = 400
+
+
+def bench_overhead(out: Path, quick: bool, threads, fresh: bool, quiet: bool, integrator="verlet") -> dict:
+    """The per-step cost that does not grow with the particles (kernel launches, syncs, Python): the step time of
+    sph on the dam break at 50, 200 and 800 fluid particles, fitted as t = t_fixed + N t_particle (least
+    squares); t_fixed is the intercept and its share of the 800-particle step is reported beside it."""
+    from solver import scene
+    cells = Cells(out, fresh)
+    rows = []
+    for dx in OVERHEAD_DXS[1:] if quick else OVERHEAD_DXS:
+        sc = scene.dam_break(dx)
+        name = f"overhead_{sc.n_fluid}_t{threads}_{integrator}"
+        rec = cells.get(name) or cells.put(name, _measure(sc, "sph", 40 if quick else OVERHEAD_STEPS, 20, False,
+                                                           threads, integrator=integrator,
+                                                           repeats=1 if quick else REPEATS))
+        rec = {**rec, "ms_per_step": 1e3 * rec["wall_s"] / rec["steps"]}
+        rows.append(rec)
+        _say(quiet, f"overhead N = {rec['n_fluid']:4d}: {rec['ms_per_step']:.3f} ms a step")
+    n = np.array([r["n_fluid"] for r in rows], float)
+    t = np.array([r["ms_per_step"] for r in rows])
+    slope, fixed = np.polyfit(n, t, 1)
+    at_800 = float(t[np.argmax(n)])
+    summary = {"machine": _machine(threads), "integrator": integrator, "method": "sph", "rows": rows,
+               "fixed_ms_per_step": float(fixed), "us_per_particle_step": 1e3 * float(slope),
+               "largest_n_fluid": int(n.max()), "ms_per_step_at_largest": at_800,
+               "fixed_share_at_largest": float(fixed) / at_800}
+    write_csv(out / "overhead.csv", rows, ["n_fluid", "n_total", "steps", "ms_per_step", "wall_s", "threads",
+                                           "integrator", "repeats", "probe_ms"])
+    write_json(out / f"overhead_{threads or 'all'}threads.json", summary, strict=False)
+    _say(quiet, f"overhead: {fixed:.3f} ms a step fixed, {1e3 * slope:.3f} us a particle-step "
+                f"({100 * fixed / at_800:.0f} % of the {int(n.max())}-particle step)")
+    return summary
+
+
 def _render_time(sc, reps: int = 5) -> float:
     from .driver import frame_renderer
     r = frame_renderer(sc, {"width": 1280, "height": 720, "radius_factor": 0.7, "vmax": 3.0})
@@ -454,8 +495,9 @@ def main_bench(argv=None) -> int:
 
 def _main(argv) -> int:
     p = Parser(prog="sph-app bench", description=__doc__.split("\n\n")[0])
-    p.add_argument("which", choices=("speed", "accuracy", "stability", "gui"),
-                   help="the sweep; gui: the window against the headless run (sph-app bench gui --help)")
+    p.add_argument("which", choices=("speed", "overhead", "accuracy", "stability", "gui"),
+                   help="the sweep; overhead: the fixed cost of a step at 50 - 800 fluid particles; gui: the window "
+                        "against the headless run (sph-app bench gui --help)")
     p.add_argument("--out", default=None, help="output folder (default docs/results/bench, quick: bench_quick)")
     p.add_argument("--quick", action="store_true", help="a tiny version of the sweep (under a minute)")
     p.add_argument("--fresh", action="store_true", help="recompute cells already stored in OUT/cells")
@@ -465,8 +507,9 @@ def _main(argv) -> int:
     p.add_argument("--delta", default="0,0.1", help="delta-SPH coefficients (stability; 0: none)")
     p.add_argument("--t-end", type=float, default=None, help="simulated time in s")
     add_config_options(p, "--threads")
-    p.add_argument("--integrator", default="symplectic", choices=("symplectic", "verlet"),
-                   help="speed: the time integration of physics.md 3.7 (default symplectic)")
+    p.add_argument("--integrator", default=None, choices=("symplectic", "verlet"),
+                   help="speed, overhead: the time integration of physics.md 3.7 (default: symplectic for speed, "
+                        "the product's default verlet for overhead)")
     p.add_argument("--dims", default="2,3", help="speed: the dimensions to sweep, 2, 3 or 2,3")
     p.add_argument("--quiet", action="store_true")
     a = p.parse_args(argv)
@@ -491,7 +534,10 @@ def _main(argv) -> int:
     backend.use("cpu", "f32", a.threads)
     try:
         if a.which == "speed":
-            bench_speed(out, a.quick, methods, a.threads, a.fresh, a.quiet, a.integrator, tuple(dims))
+            bench_speed(out, a.quick, methods, a.threads, a.fresh, a.quiet, a.integrator or "symplectic",
+                        tuple(dims))
+        elif a.which == "overhead":
+            bench_overhead(out, a.quick, a.threads, a.fresh, a.quiet, a.integrator or "verlet")
         elif a.which == "accuracy":
             dxs = a.dx or ([0.0146] if a.quick else [0.0073, 0.005, 0.00365, 0.0025])
             bench_accuracy(out, a.quick, methods, dxs, a.t_end or (0.1 if a.quick else 0.3), a.fresh, a.quiet,

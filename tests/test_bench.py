@@ -79,3 +79,26 @@ def test_speed_cell_reports_the_median_of_its_runs():
     assert sum(rec["phase_ms"].values()) > 0  # per step, over all 18 timed steps
     before, after = rec["probe_ms_before_after"]
     assert rec["probe_ms"] == 0.5 * (before + after) and 0 < before < 5e3 and 0 < after < 5e3
+
+
+def test_overhead_fits_the_fixed_cost_of_a_step(tmp_path, monkeypatch):
+    """bench overhead fits t = t_fixed + N t_particle to the step times of its sizes: with steps that take
+    0.2 ms + N x 0.25 us (the measurement faked) it reports 0.2 ms fixed and 0.25 us a particle-step, and
+    writes its CSV and JSON; the real sizes are the dam break's 50, 200 and 800 fluid particles."""
+    import json
+
+    from solver import scene
+    sizes = [scene.dam_break(dx).n_fluid for dx in bench.OVERHEAD_DXS]
+    assert sizes == [50, 200, 800]
+
+    def fake(sc, method, steps, warmup, developed, threads, integrator="verlet", repeats=1, **kw):
+        wall = steps * (0.2e-3 + sc.n_fluid * 0.25e-6)
+        return {"n_fluid": sc.n_fluid, "n_total": sc.n, "steps": steps, "wall_s": wall, "threads": threads,
+                "integrator": integrator, "repeats": repeats, "probe_ms": 1.0}
+    monkeypatch.setattr(bench, "_measure", fake)
+    s = bench.bench_overhead(tmp_path, False, 1, True, True)
+    assert s["fixed_ms_per_step"] == pytest.approx(0.2, rel=1e-9)
+    assert s["us_per_particle_step"] == pytest.approx(0.25, rel=1e-9)
+    assert s["fixed_share_at_largest"] == pytest.approx(0.2 / 0.4, rel=1e-9)
+    assert len(_rows(tmp_path / "overhead.csv")) == 3
+    assert json.loads((tmp_path / "overhead_1threads.json").read_text())["integrator"] == "verlet"
