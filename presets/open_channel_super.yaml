@@ -12,7 +12,7 @@ scene:
   fluctuation: 0.1       # initial Gaussian fluctuations, standard deviation / u* (every component)
   seed: 1                # numpy default_rng seed of the fluctuations: same seed, same run
   width_particles: 4     # unused by open_channel (the width is width_over_depth)
-  walls: dbc             # wall model: dbc (dynamic boundary particles) or adami (physics.md 3.6)
+  walls: adami           # wall model (physics.md 3.6): adami; the dbc bed, compressed by the start's impacts and held by its rho0 floor, lifts the flow 1 dx off the bed within 1.3 L/U (docs/channel.md)
   bed: log_law           # the log-law wall stress at the bed (docs/channel.md); no_slip: no-slip bed particles
   bed_roughness: 0.0     # k_s [m]: 0 is the smooth-wall law u+ = ln(y+)/0.41 + 5.0
 physics:

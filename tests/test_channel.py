@@ -342,3 +342,21 @@ def test_the_corrected_channel_keeps_its_packing_in_its_density():
     sim.advance_to(2.0 * sc.info["length"] / sc.info["bulk_velocity"])
     assert abs(_summation_to_evolved_density(sim, sc) / start - 1.0) < 0.004
     assert sim.energy()["works"]["kernel_correction"] != 0.0  # its work is booked (physics.md 4.5)
+
+
+@pytest.mark.slow
+def test_the_supercritical_bed_keeps_the_flow_on_it():
+    """The supercritical preset in 2D (dx = H/10, log-law bed, its Adami walls), 1.25 L/U: the lowest tenth of
+    the fluid stays within 0.8 dx of the bed face on average (0.50 dx at the start, 0.63 measured). With dbc
+    walls the bed particles, compressed by the start's impacts and held at or above rho0 by their floor
+    (physics.md 3.6), keep a pressure the fluid's weight cannot hold down: the flow lifted off the bed to
+    2.03 dx (3D: 1.57 dx after 1.3 L/U, the whole 20 L/U run at 1.57 dx)."""
+    cfg = config.resolve("open_channel_super", None, ["scene.dim=2"])
+    sc = config.build_scene(cfg)
+    sim = Simulation(sc, config.build_params(cfg))
+    sim.advance_to(1.25 * sc.info["length"] / sc.info["bulk_velocity"])
+    s = sim.snapshot()
+    y = np.sort(s.x[s.kind == FLUID, 1])
+    assert y[: len(y) // 10].mean() < 0.8 * sc.dx
+    # Adami's bed lets the deepest particle 0.06 dx past its face (dbc: none), and pushes it back
+    assert not sim.lost_particles() and sim.max_wall_depth < 0.1 * sc.dx
