@@ -23,8 +23,8 @@ Also the Taichi compile time cold (empty offline cache, a fresh process) and war
 and the cost per phase (prepass, forces, update, sort, rendering) at one size.
 
 overhead: the fixed cost of a step (kernel launches, syncs, Python), the intercept of the step time of sph
-on the dam break at 50, 200 and 800 fluid particles (the default Verlet scheme), as DIR/overhead.csv and
-DIR/overhead_<T>threads.json.
+on the dam break at 50, 200 and 800 fluid particles (the default Verlet scheme), as
+DIR/overhead_<T>threads.csv and .json.
 """
 from __future__ import annotations
 
@@ -303,8 +303,8 @@ def bench_overhead(out: Path, quick: bool, threads, fresh: bool, quiet: bool, in
                "fixed_ms_per_step": float(fixed), "us_per_particle_step": 1e3 * float(slope),
                "largest_n_fluid": int(n.max()), "ms_per_step_at_largest": at_800,
                "fixed_share_at_largest": float(fixed) / at_800}
-    write_csv(out / "overhead.csv", rows, ["n_fluid", "n_total", "steps", "ms_per_step", "wall_s", "threads",
-                                           "integrator", "repeats", "probe_ms"])
+    write_csv(out / f"overhead_{threads or 'all'}threads.csv", rows,
+              ["n_fluid", "n_total", "steps", "ms_per_step", "wall_s", "threads", "integrator", "repeats", "probe_ms"])
     write_json(out / f"overhead_{threads or 'all'}threads.json", summary, strict=False)
     _say(quiet, f"overhead: {fixed:.3f} ms a step fixed, {1e3 * slope:.3f} us a particle-step "
                 f"({100 * fixed / at_800:.0f} % of the {int(n.max())}-particle step)")

@@ -100,5 +100,5 @@ def test_overhead_fits_the_fixed_cost_of_a_step(tmp_path, monkeypatch):
     assert s["fixed_ms_per_step"] == pytest.approx(0.2, rel=1e-9)
     assert s["us_per_particle_step"] == pytest.approx(0.25, rel=1e-9)
     assert s["fixed_share_at_largest"] == pytest.approx(0.2 / 0.4, rel=1e-9)
-    assert len(_rows(tmp_path / "overhead.csv")) == 3
+    assert len(_rows(tmp_path / "overhead_1threads.csv")) == 3
     assert json.loads((tmp_path / "overhead_1threads.json").read_text())["integrator"] == "verlet"
