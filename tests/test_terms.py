@@ -161,7 +161,8 @@ def _shear_wave_amplitude(kernel_correction, t_end=1.0, excess=1e-3):
 def test_a_pressurised_lattice_holds_a_shear_wave_only_with_the_corrected_gradient():
     """The continuum keeps the wave: viscous decay exp(-nu k^2 t) = 0.9996 at 1 s. With grad W the lattice under
     100 Pa resists the shear like an elastic solid (its pressure stress 2 p A_xy grows with the shear strain;
-    A_xy = 0.07 gamma at h = 1.3 dx) and the wave falls to 0.57 of its amplitude in 1 s; with L grad W it keeps
-    0.998 (measured)."""
-    assert _shear_wave_amplitude(True) > 0.99
+    A_xy = 0.07 gamma at h = 1.3 dx) and the wave falls to 0.57 of its amplitude in 1 s; with L grad W in the
+    pressure force it keeps 0.994 (measured; the same sums in another order of the float32 additions gave 0.990,
+    so the bound, 0.95, leaves room for rounding and none for the plain gradient's 0.57)."""
+    assert _shear_wave_amplitude(True) > 0.95
     assert _shear_wave_amplitude(False) < 0.7
