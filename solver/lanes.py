@@ -28,7 +28,7 @@ the lanes; the chunks of split cells bring the neighbour loops a particle from 9
 import taichi as ti
 
 from . import kernel as K
-from . import terms
+from . import parallel, terms
 from .passes import (A_MAX, CHECKSUM, FORCE_SLOTS, N_IN_WALL, N_OUT, NEXT_SLOTS, NU_MAX, ONE_PASS, RHO_COMP, P_DELTA, P_DIVV, P_VISC,
                      P_WALL, P_WALL_IE, P_XSPH, Q_DIVV, Q_VISC, Q_WALL, R_DIVV, R_VISC, R_WALL, RHO_ERR, V_MAX, WALL_DEPTH, WITH_DELTA,
                      WITH_FORCES, WITH_GRAD, WITH_SPS, WITH_XSPH, ONLY_INVISCID, ONLY_VISCOUS)
@@ -298,7 +298,11 @@ class LanePasses:
         # compile-time constants (see Simulation._forces); every particle carries rho0 dx^d (scene.py)
         m_b = ti.static(self.mass)
         self._reset_stats(FORCE_SLOTS)
-        for t in range(self.fgrid.n_chunks[None]):
+        n_it, nb, per = parallel.spread(self.fgrid.n_chunks[None], ti.static(self.n_workers))
+        for it in range(n_it):  # chunk t = parallel.contiguous(it, ...): all threads share the chunks (parallel.py)
+            t = parallel.contiguous(it, per, self.fgrid.n_chunks[None])
+            if t < 0:
+                continue
             nu, dv, eps, dc = nu_m, div_v, eps_xsph, delta_coeff  # loop-local copies (see Simulation._forces)
             a0, a1 = self.fgrid.chunk_a0[t] & 0x3FFFFFFF, self.fgrid.chunk_a1[t]  # see the module's docstring
             cc, span = self.fgrid.coord_of(self.fgrid.chunk_cell[t]), self.fgrid.chunk_span[t]
@@ -373,7 +377,11 @@ class LanePasses:
         self._reset_next_checks()
         self._reset_stats((P_WALL_IE, P_DELTA, P_XSPH))
         self._kick(dt)
-        for t in range(self.fgrid.n_chunks[None]):
+        n_it, nb, per = parallel.spread(self.fgrid.n_chunks[None], ti.static(self.n_workers))
+        for it in range(n_it):  # as in _forces_lanes_k
+            t = parallel.contiguous(it, per, self.fgrid.n_chunks[None])
+            if t < 0:
+                continue
             dt_, eps, dc = dt, eps_xsph, delta_coeff  # loop-local copies (see Simulation._forces)
             a0, a1 = self.fgrid.chunk_a0[t] & 0x3FFFFFFF, self.fgrid.chunk_a1[t]  # see the module's docstring
             cc, span = self.fgrid.coord_of(self.fgrid.chunk_cell[t]), self.fgrid.chunk_span[t]

@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import taichi as ti
 
-from . import backend, eos, terms, walls
+from . import backend, eos, parallel, terms, walls
 from . import wall_function as wfn
 from . import kernel as K
 from .errors import ConfigError, DivergenceError
@@ -72,7 +72,8 @@ LANES_MIN_FLUID = 800
 LANE_X_SPLIT = 4
 # Taichi's CPU backend starts each parallel loop on its thread pool, which costs about 0.1 ms, on 1 thread as
 # on 2 (a serial loop: 0.01 ms). Below SERIAL_LIGHT_MAX_FLUID fluid particles the light loops (per particle, no
-# neighbour sum but the wet walls': the sort's gather, the pre-pass, the Verlet advance, the kick) run serially.
+# neighbour sum but, in 2D, the wet walls': the sort's gather, the pre-pass, the Verlet advance, the kick) run
+# serially.
 # It depends on the particle count only, not on the threads: a serial loop may round differently from the
 # parallel one (fast math), and runs stay bit-identical on any number of threads.
 SERIAL_LIGHT_MAX_FLUID = 20_000
@@ -195,6 +196,9 @@ class Simulation(LanePasses):
         self.n_workers = backend.threads() or (os.cpu_count() or 1) if self.arch == "cpu" else 1
         # compile-time: whether the light loops run serially (SERIAL_LIGHT_MAX_FLUID; never on a GPU)
         self.serial_light = self.arch == "cpu" and self.nf < SERIAL_LIGHT_MAX_FLUID
+        # the wet walls' pass sums over fluid neighbours: light in 2D, not in 3D (the 3D dam break's, 3,200 fluid
+        # particles: 4.4 ms serial, more than half a step), where it runs in parallel at any size
+        self.serial_walls = self.serial_light and self.dim == 2
 
         N = self.n
         # the fields that the lane passes read a chunk at a time, LANES particles from its first (lanes.py), are
@@ -528,16 +532,15 @@ class Simulation(LanePasses):
 
     @ti.kernel
     def _walls_k(self, dt_wall: float, mode: ti.template(), with_xs: ti.template(), stats: ti.types.ndarray()):
-        """One parallel loop over the non-empty wall cells. Taichi's CPU backend gives each of the T threads one
-        contiguous part of a range-for: part p holds every T-th wall cell from p (the wet ones sit low in the
-        tank, and so are shared out)."""
+        """One loop over the non-empty wall cells, parallel where serial_walls is off. Each of its blocks
+        (parallel.py) holds every nb-th wall cell: the wet ones lie together low in the tank, and are so shared
+        out among the threads."""
         self._reset_stats((DE_STORED, RHO_WALL_ERR, DE_STORED_XSPH))
-        n_w = ti.static(self.n_workers)
-        per_w = ti.static((self.n_wall_cells + self.n_workers - 1) // self.n_workers)
-        ti.loop_config(serialize=self.serial_light)
-        for t in range(per_w * n_w):
-            k = (t % per_w) * n_w + t // per_w
-            if k < self.n_wall_cells:
+        n_it, nb, _ = parallel.spread(self.n_wall_cells, ti.static(self.n_workers))
+        ti.loop_config(serialize=self.serial_walls)
+        for it in range(n_it):
+            k = parallel.strided(it, nb, self.n_wall_cells)
+            if k >= 0:
                 self._wall_cell_state(k, dt_wall, mode, with_xs)
         self._pack_stats((DE_STORED, RHO_WALL_ERR, DE_STORED_XSPH), stats)
 
@@ -759,7 +762,11 @@ class Simulation(LanePasses):
         The audit's powers (3.4.2) from the terms' separate sums: pressure ap, viscous av."""
         m = ti.static(self.mass)
         self._reset_stats(FORCE_SLOTS)
-        for a in range(self.fgrid.n_active[None]):
+        n_it, nb, per = parallel.spread(self.fgrid.n_active[None], ti.static(self.n_workers))
+        for it in range(n_it):  # particle a = parallel.contiguous(it, ...): all threads share them (parallel.py)
+            a = parallel.contiguous(it, per, self.fgrid.n_active[None])
+            if a < 0:
+                continue
             # kernel arguments copied into loop-local values, so the pair loop keeps them in registers
             # (read from the argument buffer in every pair otherwise: forces 14.2 ms -> 8.7 ms at 40k)
             nu, sps, dv, eps, dc = nu_m, use_sps, div_v, eps_xsph, delta_coeff
@@ -824,7 +831,11 @@ class Simulation(LanePasses):
         self._reset_next_checks()
         self._reset_stats((P_WALL_IE, P_DELTA, P_XSPH))
         self._kick(dt)
-        for a in range(self.fgrid.n_active[None]):
+        n_it, nb, per = parallel.spread(self.fgrid.n_active[None], ti.static(self.n_workers))
+        for it in range(n_it):  # as in _forces
+            a = parallel.contiguous(it, per, self.fgrid.n_active[None])
+            if a < 0:
+                continue
             dt_, eps, dc = dt, eps_xsph, delta_coeff  # loop-local copies of the arguments (see _forces)
             xa, rho_a, pa_r2 = self.x[a], self.rho[a], self.p_r2[a]
             va1 = self.v_n[a]

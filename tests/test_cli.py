@@ -16,6 +16,7 @@ import pytest
 from app import cli
 from app.metrics import METRIC_COLUMNS
 from solver import scene
+from test_robustness import assert_same_metrics
 
 ROOT = Path(__file__).resolve().parents[1]
 COARSE = ["--preset", "dambreak", "--dx", "0.0073", "--size", "320x200", "--quiet"]
@@ -100,8 +101,7 @@ def test_resume_equals_an_uninterrupted_run(tmp_path):
     for k in ("x", "v", "rho", "p"):
         assert np.array_equal(a[k], b[k]), k
     assert (full / "frame_00006.png").read_bytes() == (part / "frame_00006.png").read_bytes()
-    ra, rb = (full / "metrics.csv").read_text(), (part / "metrics.csv").read_text()
-    assert ra == rb
+    assert_same_metrics(full, part)  # bit for bit but the audit's works, to rounding on more than one thread
     assert json.loads((part / "run.json").read_text())["resumed_from"].endswith("snap_00001.npz")
 
 

@@ -1,0 +1,49 @@
+"""solver/parallel.py: the blocks of a parallel loop hold every item once, an equal share each, and enough blocks
+for all threads."""
+import numpy as np
+import pytest
+import taichi as ti
+
+from solver import parallel
+
+CAP = 64 * parallel.CPU_BLOCK
+
+
+def _layout(n, threads, kind):
+    """(nb, item of each iteration) of parallel.spread and contiguous / strided, as a kernel computes them."""
+    item = ti.field(ti.i32, shape=CAP)
+    meta = ti.field(ti.i32, shape=3)
+
+    @ti.kernel
+    def lay(n: ti.i32, threads: ti.template(), strided: ti.template()):
+        n_it, nb, per = parallel.spread(n, threads)
+        meta[0], meta[1], meta[2] = n_it, nb, per
+        for it in range(n_it):
+            if ti.static(strided):
+                item[it] = parallel.strided(it, nb, n)
+            else:
+                item[it] = parallel.contiguous(it, per, n)
+
+    lay(n, threads, kind == "strided")
+    n_it, nb, per = (int(v) for v in meta.to_numpy())
+    assert n_it == nb * parallel.CPU_BLOCK <= CAP
+    return nb, item.to_numpy()[:n_it].reshape(nb, parallel.CPU_BLOCK)
+
+
+@pytest.mark.parametrize("kind", ["contiguous", "strided"])
+@pytest.mark.parametrize("threads", [1, 2, 4])
+@pytest.mark.parametrize("n", [1, 7, 100, 511, 512, 557, 1023, 5000, 20011])
+def test_every_item_once_in_equal_shares(n, threads, kind):
+    nb, items = _layout(n, threads, kind)
+    got = items[items >= 0]
+    assert np.array_equal(np.sort(got), np.arange(n))  # each item in exactly one iteration
+    # blocks: the fewest of CPU_BLOCK items on one thread, at least BLOCKS_PER_THREAD a thread on more
+    fewest = -(-n // parallel.CPU_BLOCK)
+    assert nb == (fewest if threads == 1 else max(fewest, parallel.BLOCKS_PER_THREAD * threads))
+    # no block holds more than an equal share, rounded up
+    share = (items >= 0).sum(axis=1)
+    assert share.max() == -(-n // nb) <= parallel.CPU_BLOCK
+    if kind == "strided":
+        assert share.max() - share.min() <= 1
+    else:  # a block's items are consecutive, and the blocks in order: the plain loop's order
+        assert np.array_equal(got, np.arange(n))
