@@ -298,7 +298,7 @@ class LanePasses:
         # compile-time constants (see Simulation._forces); every particle carries rho0 dx^d (scene.py)
         m_b = ti.static(self.mass)
         self._reset_stats(FORCE_SLOTS)
-        n_it, nb, per = parallel.spread(self.fgrid.n_chunks[None], ti.static(self.n_workers))
+        n_it, nb, per = parallel.spread(self.fgrid.n_chunks[None], ti.static(self.spread_threads))
         for it in range(n_it):  # chunk t = parallel.contiguous(it, ...): all threads share the chunks (parallel.py)
             t = parallel.contiguous(it, per, self.fgrid.n_chunks[None])
             if t < 0:
@@ -377,7 +377,7 @@ class LanePasses:
         self._reset_next_checks()
         self._reset_stats((P_WALL_IE, P_DELTA, P_XSPH))
         self._kick(dt)
-        n_it, nb, per = parallel.spread(self.fgrid.n_chunks[None], ti.static(self.n_workers))
+        n_it, nb, per = parallel.spread(self.fgrid.n_chunks[None], ti.static(self.spread_threads))
         for it in range(n_it):  # as in _forces_lanes_k
             t = parallel.contiguous(it, per, self.fgrid.n_chunks[None])
             if t < 0:

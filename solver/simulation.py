@@ -77,6 +77,13 @@ LANE_X_SPLIT = 4
 # It depends on the particle count only, not on the threads: a serial loop may round differently from the
 # parallel one (fast math), and runs stay bit-identical on any number of threads.
 SERIAL_LIGHT_MAX_FLUID = 20_000
+# from SPREAD_MIN_FLUID fluid particles on, the pair passes and the walls' pass lay their items over at least 4
+# blocks a thread (parallel.py); below, Taichi's blocks of 512 items stand, which leave a loop of a few hundred
+# chunks on one thread. Whole steps on 2 threads, the dam break, sph, against the blocks as Taichi makes them:
+# 4 - 36 % slower at 50 - 1,596 fluid particles (waking the second thread costs more than its share of so
+# little work); at 2,415 once 27 % faster and once level, 20 % faster at 3,200, 13 - 31 % at 5,000
+# (docs/results/performance.md)
+SPREAD_MIN_FLUID = 2_000
 MAX_LOST_FRACTION = 1e-3  # default share of the fluid that may be lost before a run counts as diverged
 # the energy audit's works (physics.md 3.4.2); wall_stress: the log-law bed's (solver/wall_function.py)
 WORKS = ("viscous", "div_v", "walls", "delta_sph", "xsph", "lost", "wall_stress", "kernel_correction")
@@ -193,7 +200,10 @@ class Simulation(LanePasses):
         backend.fast_kernels(self, "_forces", "_update_k", "_advance_verlet", "_gather", "_sps_k", "_walls_k",
                              *(("_forces_lanes_k", "_update_lanes_k") if self.lanes_capable else ()))
         self.choose_passes()
-        self.n_workers = backend.threads() or (os.cpu_count() or 1) if self.arch == "cpu" else 1
+        # compile-time: the threads the pair passes and the walls' pass share their items among (parallel.py);
+        # 1 below SPREAD_MIN_FLUID fluid particles, where Taichi's own blocks of 512 are left as they are
+        workers = backend.threads() or (os.cpu_count() or 1) if self.arch == "cpu" else 1
+        self.spread_threads = workers if self.nf >= SPREAD_MIN_FLUID else 1
         # compile-time: whether the light loops run serially (SERIAL_LIGHT_MAX_FLUID; never on a GPU)
         self.serial_light = self.arch == "cpu" and self.nf < SERIAL_LIGHT_MAX_FLUID
         # the wet walls' pass sums over fluid neighbours: light in 2D, not in 3D (the 3D dam break's, 3,200 fluid
@@ -536,7 +546,7 @@ class Simulation(LanePasses):
         (parallel.py) holds every nb-th wall cell: the wet ones lie together low in the tank, and are so shared
         out among the threads."""
         self._reset_stats((DE_STORED, RHO_WALL_ERR, DE_STORED_XSPH))
-        n_it, nb, _ = parallel.spread(self.n_wall_cells, ti.static(self.n_workers))
+        n_it, nb, _ = parallel.spread(self.n_wall_cells, ti.static(self.spread_threads))
         ti.loop_config(serialize=self.serial_walls)
         for it in range(n_it):
             k = parallel.strided(it, nb, self.n_wall_cells)
@@ -762,7 +772,7 @@ class Simulation(LanePasses):
         The audit's powers (3.4.2) from the terms' separate sums: pressure ap, viscous av."""
         m = ti.static(self.mass)
         self._reset_stats(FORCE_SLOTS)
-        n_it, nb, per = parallel.spread(self.fgrid.n_active[None], ti.static(self.n_workers))
+        n_it, nb, per = parallel.spread(self.fgrid.n_active[None], ti.static(self.spread_threads))
         for it in range(n_it):  # particle a = parallel.contiguous(it, ...): all threads share them (parallel.py)
             a = parallel.contiguous(it, per, self.fgrid.n_active[None])
             if a < 0:
@@ -831,7 +841,7 @@ class Simulation(LanePasses):
         self._reset_next_checks()
         self._reset_stats((P_WALL_IE, P_DELTA, P_XSPH))
         self._kick(dt)
-        n_it, nb, per = parallel.spread(self.fgrid.n_active[None], ti.static(self.n_workers))
+        n_it, nb, per = parallel.spread(self.fgrid.n_active[None], ti.static(self.spread_threads))
         for it in range(n_it):  # as in _forces
             a = parallel.contiguous(it, per, self.fgrid.n_active[None])
             if a < 0:

@@ -7,6 +7,7 @@ import pytest
 from solver import Params, Simulation, scene
 from solver.scene import FLUID, WALL, WALL_SLIP, Scene, lattice
 from solver.simulation import LANES_MIN_FLUID
+from test_parallel import assert_same_on_1_and_2_threads
 
 SUMS = ("acc", "drho", "drho_diff", "grad_v_n", "xs")
 
@@ -234,10 +235,10 @@ from solver import backend, Params, Simulation, scene
 backend.init("cpu", "f32", int(sys.argv[1]))
 out = {}
 for integrator in ("verlet", "symplectic"):
-    sim = Simulation(scene.dam_break(0.0073), Params(method="present", integrator=integrator, delta_sph=0.1))
-    sim.lanes = True  # below LANES_MIN_FLUID: switched on by hand to test them on a small scene
-    sim.choose_passes()
-    sim.advance_to(0.02)
+    # 3,200 fluid particles: the lanes, and the passes' chunks shared among the threads (SPREAD_MIN_FLUID)
+    sim = Simulation(scene.dam_break(0.00365), Params(method="present", integrator=integrator, delta_sph=0.1))
+    assert sim.lanes and sim.spread_threads == int(sys.argv[1])
+    sim.advance_to(0.01)
     s = sim.snapshot()
     out.update({f"{integrator}_x": s.x, f"{integrator}_v": s.v, f"{integrator}_rho": s.rho})
 np.savez(sys.argv[2], **out)
@@ -246,15 +247,6 @@ np.savez(sys.argv[2], **out)
 
 @pytest.mark.slow
 def test_lane_passes_are_bit_identical_on_1_and_2_threads(tmp_path):
-    """Each particle's sums come in a fixed order (one chunk a task, its neighbours in cell order)."""
-    import subprocess
-    import sys
-    from pathlib import Path
-    root = Path(__file__).resolve().parents[1]
-    out = []
-    for threads in (1, 2):
-        f = tmp_path / f"t{threads}.npz"
-        subprocess.run([sys.executable, "-c", SAME_ORDER, str(threads), str(f)], cwd=root, check=True, timeout=300)
-        out.append(np.load(f))
-    for k in out[0].files:  # x, v, rho after Verlet and after symplectic steps
-        assert np.array_equal(out[0][k], out[1][k]), k
+    """Each particle's sums come in a fixed order (one chunk an item of the loop, its neighbours in cell order),
+    however the threads share the chunks (solver/parallel.py): x, v, rho after Verlet and symplectic steps."""
+    assert_same_on_1_and_2_threads(SAME_ORDER, tmp_path)

@@ -47,3 +47,39 @@ def test_every_item_once_in_equal_shares(n, threads, kind):
         assert share.max() - share.min() <= 1
     else:  # a block's items are consecutive, and the blocks in order: the plain loop's order
         assert np.array_equal(got, np.arange(n))
+
+
+SAME_3D = """
+import sys, numpy as np
+from solver import backend, Params, Simulation, scene
+backend.init("cpu", "f32", int(sys.argv[1]))
+sim = Simulation(scene.dam_break(0.0073, dim=3), Params(method="sph"))
+assert sim.pair_passes == "particles" and sim.spread_threads == int(sys.argv[1])
+for _ in range(10):
+    sim.step()
+s = sim.snapshot()
+np.savez(sys.argv[2], x=s.x, v=s.v, rho=s.rho, p=s.p)
+"""
+
+
+def assert_same_on_1_and_2_threads(script: str, tmp_path) -> None:
+    """Run script (argv: threads, an .npz to write) in a process of its own on 1 and on 2 threads: the same
+    arrays, bit for bit."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    out = []
+    for threads in (1, 2):
+        f = tmp_path / f"t{threads}.npz"
+        subprocess.run([sys.executable, "-c", script, str(threads), str(f)], cwd=root, check=True, timeout=300)
+        out.append(np.load(f))
+    for k in out[0].files:
+        assert np.array_equal(out[0][k], out[1][k]), k
+
+
+@pytest.mark.slow
+def test_3d_passes_are_bit_identical_on_1_and_2_threads(tmp_path):
+    """The 3D dam break (3,200 fluid particles: the passes over particles and the walls' pass share their items
+    among the threads): the same state on 1 and on 2 threads, walls' pressure included."""
+    assert_same_on_1_and_2_threads(SAME_3D, tmp_path)
