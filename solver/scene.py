@@ -158,6 +158,11 @@ def _tank_solids(dim, pad, length, height, width, across):
     return tuple(out)
 
 
+# the 3D tanks' free-slip side walls (WALL_SLIP, _box_tank) are smooth planes normal to z for pressure and
+# continuity (physics.md 3.6): no lattice friction along them
+SIDE_WALL_AXIS = 2
+
+
 def _box_tank(dim, dx, nl, length, height, width, across):
     """Wall particles of an open-topped tank [0, length] x [0, height] (x [0, width] in 3D).
 
@@ -238,6 +243,7 @@ def dam_break(dx: float = 0.004, h_factor: float = 1.3, dim: int = 2, column_wid
                  v=np.zeros_like(x), rho=rho, kind=kind, box_lo=tuple(lo), box_hi=tuple(hi),
                  periodic=tuple(per), body_force=tuple(body), c0=c0, rho0=rho0, nu=nu, walls=walls,
                  solids=_tank_solids(dim, pad, tank_length, tank_height, width, across),
+                 slip_plane_axis=SIDE_WALL_AXIS if dim == 3 and across == "walls" else None,
                  info={"case": "dambreak", "column_width": ncol[0] * dx, "column_height": H0,
                        "tank_length": tank_length, "tank_height": tank_height, "wall_top": tank_height, "g": g})
 
@@ -271,6 +277,7 @@ def tank_at_rest(dx: float = 0.004, h_factor: float = 1.3, dim: int = 2, depth: 
                  kind=kind, box_lo=tuple(lo), box_hi=tuple(hi), periodic=(False,) * dim,
                  body_force=tuple(body), c0=c0, rho0=rho0, nu=nu, walls=walls,
                  solids=_tank_solids(dim, pad, length, height, width, "walls"),
+                 slip_plane_axis=SIDE_WALL_AXIS if dim == 3 else None,
                  info={"case": "tank_at_rest", "depth": depth, "tank_length": length, "wall_top": height, "g": g})
 
 

@@ -66,6 +66,34 @@ def test_dbc_wall_density_follows_the_continuity_sum():
     np.testing.assert_allclose(s1.p[w], sc.B * ((got / sc.rho0) ** 7 - 1), rtol=1e-4, atol=1e-3 * sc.B * 1e-3)
 
 
+def test_the_3d_tanks_side_walls_are_smooth_planes():
+    """The free-slip side walls across the 3D tanks (WALL_SLIP, normal z) are smooth planes for pressure and
+    continuity (scene.SIDE_WALL_AXIS, physics.md 3.6). A jittered fluid moving as a whole along x: the fluid
+    pairs give no density rate, so where the tank's other walls are out of reach only the side walls do. A smooth
+    plane senses no slide (measured 0); the full grad W (slip_plane_axis None) does (7.9e-3 of the rate of the
+    same speed towards the side wall)."""
+    from dataclasses import replace
+    rng = np.random.default_rng(5)
+    sc = scene.tank_at_rest(dx=0.02, dim=3, depth=0.2, length=0.3, width_particles=4)
+    assert sc.slip_plane_axis == scene.SIDE_WALL_AXIS == 2
+    assert scene.dam_break(0.0073, dim=3).slip_plane_axis == 2
+    assert scene.dam_break(0.0073, dim=3, width_particles=8, across="periodic").slip_plane_axis is None
+    f = sc.kind == FLUID
+    sc.x[f] += 0.15 * sc.dx * rng.uniform(-1, 1, (int(f.sum()), 3))
+    reach = 2.0 * sc.h + sc.dx  # beyond the reach of the bottom, left and right walls
+    far = f & (sc.x[:, 0] > reach) & (sc.x[:, 0] < 0.3 - reach) & (sc.x[:, 1] > reach)
+    assert far.sum() > 10
+    rate = {}
+    for axis in (2, None):
+        for k in (0, 2):  # along the side walls (x), towards one (z)
+            sc2 = replace(sc, slip_plane_axis=axis)
+            sc2.v[f] = 0.0
+            sc2.v[f, k] = 0.5 if k == 0 else -0.5
+            rate[axis, k] = np.abs(Simulation(sc2, Params(method="sph")).density_rate()[far]).max()
+    assert rate[2, 0] < 1e-5 * rate[2, 2]
+    assert rate[None, 0] > 1e-3 * rate[None, 2]
+
+
 def test_a_smooth_plane_bed_pushes_the_fluid_normally_only():
     """The log-law bed is a smooth plane for pressure and continuity (slip_plane_axis = 1, physics.md 3.6): on a
     jittered fluid lattice sliding over it, the bed particles' pressure force on the fluid has no streamwise
