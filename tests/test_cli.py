@@ -1,8 +1,6 @@
 """The command line end to end: the headless run, its outputs, bad input, overwrite, resume, divergence, Ctrl-C."""
 import csv
 import json
-import os
-import shutil
 import signal
 import subprocess
 import sys
