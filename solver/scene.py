@@ -159,7 +159,7 @@ def _tank_solids(dim, pad, length, height, width, across):
 
 
 # the 3D tanks' free-slip side walls (WALL_SLIP, _box_tank) are smooth planes normal to z for pressure and
-# continuity (physics.md 3.6): no lattice friction along them
+# continuity (physics.md 3.6): the lattice's bumps push the fluid along nothing
 SIDE_WALL_AXIS = 2
 
 
