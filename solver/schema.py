@@ -87,7 +87,7 @@ KEYS = (
     Key("scene", "tank_height", float, 1.46, "a height > 0 in metres", _pos, "m",
         "the walls' height (10a: spray from the far-wall run-up overtops 4a and 8a walls)", "5.2", cases=DB),
     Key("scene", "across", str, "walls", "'walls' or 'periodic'", _choice("walls", "periodic"), "",
-        "3D dam break: free-slip side walls or a periodic width", "5.2", cases=DB),
+        "3D dam break: free-slip side walls (smooth planes) or a periodic width", "3.6, 5.2", cases=DB),
     Key("scene", "depth", float, 0.292, "a depth > 0 in metres", _pos, "m", "the water depth H", "5.1",
         cases=TANK),
     Key("scene", "settle_time", float, 0.0, "a settling time >= 0 in seconds", _nonneg, "s",
