@@ -7,6 +7,21 @@ from solver.kernel import dw_np, w_np
 from solver.scene import FLUID
 
 
+
+def _slide_over_approach(sc, axis, along, towards, where):
+    """max |drho/dt| over `where` with the fluid moving as a whole at 0.5 m/s along axis `along`, over that with
+    it moving at 0.5 m/s towards the wall normal to `towards` (-0.5 along it), for the scene with slip_plane_axis
+    = axis (sph; the fluid pairs give 0, the walls the rest)."""
+    from dataclasses import replace
+    f = sc.kind == FLUID
+    rate = []
+    for k, speed in ((along, 0.5), (towards, -0.5)):
+        sc2 = replace(sc, slip_plane_axis=axis)
+        sc2.v[f] = 0.0
+        sc2.v[f, k] = speed
+        rate.append(np.abs(Simulation(sc2, Params(method="sph")).density_rate()[where]).max())
+    return rate[0] / rate[1]
+
 @pytest.mark.slow
 def test_wall_pressure_equals_a_brute_force_adami_sum():
     """p_w = max([sum_f p_f W_wf + g . sum_f rho_f r_wf W_wf] / sum_f W_wf, 0) over the fluid within 2h, for
@@ -72,7 +87,6 @@ def test_the_3d_tanks_side_walls_are_smooth_planes():
     pairs give no density rate, so where the tank's other walls are out of reach only the side walls do. A smooth
     plane senses no slide (measured 0); the full grad W (slip_plane_axis None) does (7.9e-3 of the rate of the
     same speed towards the side wall)."""
-    from dataclasses import replace
     rng = np.random.default_rng(5)
     sc = scene.tank_at_rest(dx=0.02, dim=3, depth=0.2, length=0.3, width_particles=4)
     assert sc.slip_plane_axis == scene.SIDE_WALL_AXIS == 2
@@ -83,15 +97,9 @@ def test_the_3d_tanks_side_walls_are_smooth_planes():
     reach = 2.0 * sc.h + sc.dx  # beyond the reach of the bottom, left and right walls
     far = f & (sc.x[:, 0] > reach) & (sc.x[:, 0] < 0.3 - reach) & (sc.x[:, 1] > reach)
     assert far.sum() > 10
-    rate = {}
-    for axis in (2, None):
-        for k in (0, 2):  # along the side walls (x), towards one (z)
-            sc2 = replace(sc, slip_plane_axis=axis)
-            sc2.v[f] = 0.0
-            sc2.v[f, k] = 0.5 if k == 0 else -0.5
-            rate[axis, k] = np.abs(Simulation(sc2, Params(method="sph")).density_rate()[far]).max()
-    assert rate[2, 0] < 1e-5 * rate[2, 2]
-    assert rate[None, 0] > 1e-3 * rate[None, 2]
+    # along the side walls (x), towards one (z)
+    assert _slide_over_approach(sc, 2, 0, 2, far) < 1e-5
+    assert _slide_over_approach(sc, None, 0, 2, far) > 1e-3
 
 
 def test_a_smooth_plane_bed_pushes_the_fluid_normally_only():
@@ -115,14 +123,6 @@ def test_a_smooth_plane_bed_pushes_the_fluid_normally_only():
         a = sim.evaluate_acceleration()[f] - np.array(sc.body_force)
         F = sim.mass * a.sum(axis=0)  # fluid pairs cancel: the bed's force
         fx[axis] = abs(F[0]) / abs(F[1])
-        # continuity: the fluid moving as a whole at 0.5 m/s along the bed, against towards it (the fluid
-        # pairs give 0, the bed the rest): the smooth bed senses the approach only
-        rate = {}
-        for k in (0, 1):
-            sc2 = replace(sc, slip_plane_axis=axis)
-            sc2.v[f] = 0.0
-            sc2.v[f, k] = 0.5 if k == 0 else -0.5
-            rate[k] = np.abs(Simulation(sc2, Params(method="sph")).density_rate()[f]).max()
-        slide[axis] = rate[0] / rate[1]
+        slide[axis] = _slide_over_approach(sc, axis, 0, 1, f)  # continuity: the smooth bed senses the approach only
     assert fx[1] < 1e-6 and slide[1] < 1e-5
     assert fx[None] > 1e-4 and slide[None] > 1e-3
