@@ -1244,7 +1244,9 @@ class Simulation(LanePasses):
     def _refresh_grad(self):
         """grad v of the current state into grad_v (after Verlet steps of a method that needed none)."""
         self._prepass(0.0, 0)
-        self._update_pass(0.0, 0.0, 0.0, self.stats)  # dt = 0: grad v into grad_v_n, in the current (sorted) order
+        # dt = 0: grad v into grad_v_n, in the current (sorted) order; the pass over particles, which _load compiled
+        # already: a Verlet run then compiles no lane update pass (some 0.5 s of a run's start, performance.md)
+        self._update(0.0, 0.0, 0.0, self.stats)
         self._copy_grad()
         self.grad_valid = True
 
