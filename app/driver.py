@@ -30,7 +30,7 @@ from solver import DivergenceError, Simulation, backend
 
 from . import config, exits, guards, metrics, schedule
 from .colours import snapshot_label
-from .fileio import atomic_savez, atomic_write_text, json_text
+from .fileio import WriteQueue, atomic_savez, atomic_write_text, json_text
 from .progress import Progress
 
 
@@ -210,6 +210,10 @@ class Run:
 
     prepare() is called once every check has passed (the scene built, a resumed state loaded) and before the
     first write: --overwrite removes the earlier run's files there.
+
+    While it steps, the run's files are written by a WriteQueue, in order: a PNG is encoded while the next steps
+    run. Every way out (completed, diverged, interrupted, failed) first waits for the writes handed in, then
+    writes its snapshot and run.json itself.
     """
 
     def __init__(self, cfg: dict, out: Path, quiet: bool = False, vtk: bool = False,
@@ -224,6 +228,8 @@ class Run:
         self.snapshots = resume.snapshots_kept if resume else 0
         self.render_time = 0.0
         self.step_wall = 0.0
+        self.writes: WriteQueue | None = None
+        self.frames_written = len(self.rows)  # on disk (the writer counts them)
         self.last_snapshot_t = float(resume.state["t"]) if resume else None
         self.lost_warned = len(resume.state.get("lost_ids", ())) if resume else 0
 
@@ -233,30 +239,52 @@ class Run:
         with np.errstate(all="ignore"):
             return metrics.frame_metrics(snap, self.scene, self.sim.energy(), self.sim.wall_report())
 
-    def _write_metrics(self):
+    def _write(self, job, queued: bool) -> None:
+        """Run a write now, or hand it to the write queue (queued, while the run steps)."""
+        if queued:
+            self.writes.put(job)
+        else:
+            job()
+
+    def _settle_writes(self) -> None:
+        """Wait for the writes handed in; raises the OSError of one that failed."""
+        if self.writes is not None:
+            self.writes.drain()
+
+    def _write_metrics(self, queued: bool = True):
         buf = io.StringIO()
         w = csv.DictWriter(buf, fieldnames=metrics.METRIC_COLUMNS, lineterminator="\n", extrasaction="ignore")
         w.writeheader()
         for r in self.rows:
             w.writerow({k: ("" if r.get(k) is None else r[k]) for k in metrics.METRIC_COLUMNS})
-        atomic_write_text(self.out / "metrics.csv", buf.getvalue())
+        text = buf.getvalue()
+        self._write(lambda: atomic_write_text(self.out / "metrics.csv", text), queued)
 
     def _frame(self, snap):
         from .render import write_png
         t0 = time.perf_counter()
         img = self.renderer.render_snapshot(snap, label=snapshot_label(snap))
-        write_png(self.out / f"frame_{len(self.rows):05d}.png", img)
+        path = self.out / f"frame_{len(self.rows):05d}.png"
+
+        def job():
+            write_png(path, img)
+            self.frames_written += 1
+
+        self._write(job, queued=True)
         self.render_time += time.perf_counter() - t0
         self.rows.append(self.metrics_row(snap))
         self._write_metrics()
 
-    def _snapshot(self, name: str, snap):
+    def _snapshot(self, name: str, snap, queued: bool = True):
+        state = {f"state_{k}": np.asarray(v) for k, v in self.sim.state().items()}  # copies, taken now
+        self._write(lambda: self._write_snapshot(name, snap, state), queued)
+
+    def _write_snapshot(self, name: str, snap, state: dict):
         from .vtk import write_vtk
         d = self.out / "snapshots"
         d.mkdir(exist_ok=True)
-        atomic_savez(d / f"{name}.npz", **{f"state_{k}": np.asarray(v) for k, v in self.sim.state().items()},
-                     t=snap.t, step=snap.step, x=snap.x, v=snap.v, rho=snap.rho, p=snap.p, nu_t=snap.nu_t,
-                     kind=snap.kind)
+        atomic_savez(d / f"{name}.npz", **state, t=snap.t, step=snap.step, x=snap.x, v=snap.v, rho=snap.rho,
+                     p=snap.p, nu_t=snap.nu_t, kind=snap.kind)
         if self.vtk:
             from .vtk import read_pvd, write_pvd
             vd = self.out / "vtk"
@@ -272,8 +300,8 @@ class Run:
         if name[len("snap_"):].isdigit():
             self.last_snapshot_t = float(snap.t)
 
-    def record(self, status: str, **extra) -> dict:
-        """run.json: assembled here and only here."""
+    def record(self, status: str, queued: bool = False, **extra) -> dict:
+        """run.json: assembled here and only here (queued: written after the writes handed in before it)."""
         sim = self.sim
         wall = time.perf_counter() - self.t_wall0
         steps_run = sim.step_count - self.step0
@@ -296,20 +324,26 @@ class Run:
             "wall_s_per_sim_s": wall / (sim.t - self.t_start) if sim.t > self.t_start else None,
             "render_time_s": self.render_time,
             "render_fraction": self.render_time / max(wall, 1e-9),
-            "frames": len(self.rows),
+            "write_time_s": self.writes.busy_s if self.writes is not None else 0.0,
+            "frames": len(self.rows) if queued else self.frames_written,
             "resumed_from": None if self.resume is None else str(self.resume.snapshot),
             "history": history,
             "versions": versions(), "machine": machine(),
             "config": self.cfg,
             **extra,
         }
-        atomic_write_text(self.out / "run.json", json_text(data))
+        text = json_text(data)
+        self._write(lambda: atomic_write_text(self.out / "run.json", text), queued)
         return data
 
     # ------------------------------------------------------------ the run
     def run(self) -> int:
         with SignalGuard() as guard:
-            return self._run(guard)
+            self.writes = WriteQueue()
+            try:
+                return self._run(guard)
+            finally:
+                self.writes.close()
 
     def _run(self, guard: SignalGuard) -> int:
         cfg = self.cfg
@@ -339,7 +373,7 @@ class Run:
             if self.prepare is not None:
                 self.prepare()
             if self.resume is not None:
-                self._write_metrics()  # the rows up to the snapshot: frames after it are written again
+                self._write_metrics(queued=False)  # the rows up to the snapshot: frames after it are written again
         except OSError as e:
             exits.say("sph-app", f"error: {exits.os_reason(e)}")
             return exits.CONFIG
@@ -353,7 +387,7 @@ class Run:
                 self._frame(snap)
                 self._snapshot("snap_00000", snap)
                 self.snapshots, k, j = 1, 1, 1
-            self.record("running")
+            self.record("running", queued=True)
             while k < len(frame_times) or j < len(snap_times):
                 t_next = min(frame_times[k] if k < len(frame_times) else math.inf,
                              snap_times[j] if j < len(snap_times) else math.inf)
@@ -370,7 +404,7 @@ class Run:
                 if j < len(snap_times) and abs(snap_times[j] - t_next) <= eps:
                     self._snapshot(f"snap_{self.snapshots:05d}", snap)
                     self.snapshots += 1
-                    self.record("running")  # a run killed outright still says how far it got
+                    self.record("running", queued=True)  # a run killed outright still says how far it got
                     j += 1
         except DivergenceError as e:
             progress.close()
@@ -384,6 +418,7 @@ class Run:
         progress.update(sim.t, sim.step_count, force=True)
         progress.close()
         try:
+            self._settle_writes()
             data = self.record("completed")
         except OSError as e:
             return self._stop_failed(e)
@@ -410,22 +445,24 @@ class Run:
 
     def _kept(self) -> str:
         snap = "" if self.last_snapshot_t is None else f" and the snapshots to t = {self.last_snapshot_t:.6g} s"
-        return f"kept {len(self.rows)} frames{snap} in {self.out}/"
+        return f"kept {self.frames_written} frames{snap} in {self.out}/"
 
     def _stop_diverged(self, e: DivergenceError) -> int:
         try:
-            self._snapshot("snap_last", self.sim.snapshot())  # the state before the failing step
+            self._settle_writes()
+            self._snapshot("snap_last", self.sim.snapshot(), queued=False)  # the state before the failing step
             self.record("diverged", diverged={"t": e.t, "step": e.step, "quantity": e.quantity, "value": str(e.value),
                                               "message": str(e)})
         except OSError as err:
             return self._stop_failed(err)
-        exits.say("sph-app", f"{e}. Kept {len(self.rows)} frames and a snapshot of t = {self.sim.t:.6g} s in "
+        exits.say("sph-app", f"{e}. Kept {self.frames_written} frames and a snapshot of t = {self.sim.t:.6g} s in "
                   f"{self.out}/")
         return exits.DIVERGED
 
     def _stop_interrupted(self, e: exits.Interrupted) -> int:
         try:
-            self._snapshot("snap_interrupted", self.sim.snapshot())
+            self._settle_writes()
+            self._snapshot("snap_interrupted", self.sim.snapshot(), queued=False)
             self.record("interrupted", interrupted_by=e.name)
         except OSError as err:
             return self._stop_failed(err)
@@ -434,6 +471,10 @@ class Run:
         return e.code
 
     def _stop_failed(self, e: OSError) -> int:
+        try:
+            self._settle_writes()  # the writes after the failed one were dropped
+        except OSError:
+            pass
         try:
             self.record("failed", error=exits.os_reason(e))
         except OSError:

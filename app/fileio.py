@@ -10,8 +10,11 @@ import contextlib
 import json
 import math
 import os
+import queue
 import re
 import secrets
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +49,63 @@ def atomic_file(path, mode: str = "wb"):
     except BaseException:
         _remove(tmp)
         raise
+
+
+class WriteQueue:
+    """File writes on a thread of their own, done one at a time in the order they were handed in.
+
+    A run hands over its writes (callables over numpy copies: a frame's PNG, metrics.csv, a snapshot) and
+    steps on while the writer encodes them; the PNG encoder and zlib release the GIL. The order is kept, so a
+    file on disk means every write handed in before it is on disk too (a snapshot: the frames up to it). The
+    first write that fails stops the queue: the later ones are dropped, so the folder never holds a write that
+    came after a missing one, and its error is raised in the caller's thread by the next put() or drain().
+    busy_s is the writer's time spent writing.
+    """
+
+    def __init__(self, depth: int = 4):
+        self._jobs: queue.Queue = queue.Queue(maxsize=depth)  # at most depth writes wait: bounded memory
+        self._error: BaseException | None = None
+        self.busy_s = 0.0
+        self._thread = threading.Thread(target=self._work, name="sph-app writer", daemon=True)
+        self._thread.start()
+
+    def _work(self) -> None:
+        while True:
+            job = self._jobs.get()
+            try:
+                if job is None:
+                    return
+                if self._error is None:
+                    t0 = time.perf_counter()
+                    try:
+                        job()
+                    except BaseException as e:  # noqa: BLE001 - raised again in the caller's thread
+                        self._error = e
+                    self.busy_s += time.perf_counter() - t0
+            finally:
+                self._jobs.task_done()
+
+    def _raise(self) -> None:
+        if self._error is not None:
+            raise self._error
+
+    def put(self, job) -> None:
+        """Hand over a write (a callable of no arguments); raises the error of an earlier one that failed."""
+        self._raise()
+        if not self._thread.is_alive():
+            raise RuntimeError("the write queue is closed")
+        self._jobs.put(job)
+
+    def drain(self) -> None:
+        """Wait until every write handed in is done; raise the first that failed."""
+        self._jobs.join()
+        self._raise()
+
+    def close(self) -> None:
+        """Finish the writes handed in (errors stay for drain()) and stop the thread."""
+        if self._thread.is_alive():
+            self._jobs.put(None)
+            self._thread.join()
 
 
 def _remove(p: Path) -> None:
