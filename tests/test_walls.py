@@ -7,7 +7,6 @@ from solver.kernel import dw_np, w_np
 from solver.scene import FLUID
 
 
-
 def _slide_over_approach(sc, axis, along, towards, where):
     """max |drho/dt| over `where` with the fluid moving as a whole at 0.5 m/s along axis `along`, over that with
     it moving at 0.5 m/s towards the wall normal to `towards` (-0.5 along it), for the scene with slip_plane_axis
@@ -21,6 +20,7 @@ def _slide_over_approach(sc, axis, along, towards, where):
         sc2.v[f, k] = speed
         rate.append(np.abs(Simulation(sc2, Params(method="sph")).density_rate()[where]).max())
     return rate[0] / rate[1]
+
 
 @pytest.mark.slow
 def test_wall_pressure_equals_a_brute_force_adami_sum():
