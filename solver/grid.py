@@ -117,10 +117,13 @@ class NeighbourGrid:
         return ti.min(ti.max(ck, 0), self.n_axis[k] - 1)
 
     @ti.func
-    def linear_2d(self, xx, xy):
-        """Linear cell index (as linear) of 2D coordinates xx, xy; elementwise, so they may be lane vectors."""
-        ti.static_assert(self.dim == 2)
-        return self.cell_axis(xx, 0) + self.n_axis[0] * self.cell_axis(xy, 1)
+    def linear_of_axes(self, x: ti.template()):
+        """Linear cell index (as linear) of the coordinates x[0], .., x[dim - 1]; elementwise, so they may be lane
+        vectors (lanes.py)."""
+        lin = self.cell_axis(x[self.dim - 1], self.dim - 1)
+        for k in ti.static(range(self.dim - 2, -1, -1)):
+            lin = lin * self.n_axis[k] + self.cell_axis(x[k], k)
+        return lin
 
     @ti.func
     def cell_coord(self, x):

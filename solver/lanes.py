@@ -1,4 +1,4 @@
-"""The 2D pair passes on the CPU over lanes of particles: the force pass and the symplectic update pass.
+"""The pair passes on the CPU over lanes of particles: the force pass and the symplectic update pass.
 
 A task takes a chunk of at most LANES fluid particles from up to x_split consecutive cells of one row (the
 fluid grid's cells are 2h / x_split wide along x; the grid lists the chunks at each build) and holds each
@@ -24,11 +24,17 @@ that serve 3D and the GPU); tests/test_lanes.py checks both passes against them.
 come in a fixed order, so runs are bit-identical on any number of threads.
 At 40k fluid particles (sph, 1 thread, force kernel only) the pass over particles takes about 1.9 x as long as
 the lanes; the chunks of split cells bring the neighbour loops a particle from 9.6 to 8.4.
+
+The code is the same in 2D and 3D (a vector is a list of dim lane vectors), and the step runs it in 2D only.
+In 3D a chunk's stencil, (4h + its length) x 6h x 6h, holds about 5 times its particles' neighbours (2D: 2
+times), so the lanes evaluate more pairs than the pass over particles, whose loop skips a pair beyond 2h:
+the force pass takes 2 times as long at 3,200 fluid particles and the whole step 2.5 times at 50k
+(docs/results/performance.md, "3D and the lanes"). tests/test_lanes.py checks the 3D form all the same.
 """
 import taichi as ti
 
 from . import kernel as K
-from . import parallel, terms
+from . import parallel, terms, vec
 from .passes import (A_MAX, CHECKSUM, FORCE_SLOTS, N_IN_WALL, N_OUT, NEXT_SLOTS, NU_MAX, ONE_PASS, RHO_COMP, P_DELTA, P_DIVV, P_VISC,
                      P_WALL, P_WALL_IE, P_XSPH, Q_DIVV, Q_VISC, Q_WALL, R_DIVV, R_VISC, R_WALL, RHO_ERR, V_MAX, WALL_DEPTH, WITH_DELTA,
                      WITH_FORCES, WITH_GRAD, WITH_SPS, WITH_XSPH, ONLY_INVISCID, ONLY_VISCOUS)
@@ -40,7 +46,9 @@ LANES = 8  # particles a task evaluates at once: 8 f32 fill an AVX2 register (4 
 
 @ti.data_oriented
 class LanePasses:
-    """Mixin of Simulation (2D, CPU): _forces_lanes and _update_lanes, the lane forms of _forces and _update."""
+    """Mixin of Simulation (CPU, 2D and 3D): _forces_lanes and _update_lanes, the lane forms of _forces and
+    _update. A vector of a chunk is a list of dim lane vectors, one a component (vec.py); a sum over the
+    neighbours is a ti.Matrix of dim (or dim^2) rows of LANES, a component (entry) a row."""
 
     @ti.func
     def _lane_load(self, a0, a1, f: ti.template()):
@@ -51,12 +59,62 @@ class LanePasses:
         return out
 
     @ti.func
-    def _lane_load_vec(self, a0, a1, f: ti.template()):
-        """Lane vectors of the x and y components of vector field f[a0 .. a0 + LANES - 1]."""
-        ox, oy = ti.Vector.zero(float, LANES), ti.Vector.zero(float, LANES)
+    def _lane_load_component(self, a0, f: ti.template(), k: ti.template()):
+        """Lane vector of component k of vector field f[a0 .. a0 + LANES - 1]."""
+        out = ti.Vector.zero(float, LANES)
         for l in ti.static(range(LANES)):
-            ox[l], oy[l] = f[a0 + l][0], f[a0 + l][1]
-        return ox, oy
+            out[l] = f[a0 + l][k]
+        return out
+
+    @ti.func
+    def _lane_load_vec(self, a0, a1, f: ti.template()):
+        """The components of vector field f[a0 .. a0 + LANES - 1], a list of dim lane vectors."""
+        return [self._lane_load_component(a0, f, k) for k in ti.static(range(self.dim))]
+
+    @ti.func
+    def _lane_load_tensor(self, a0, f: ti.template()):
+        """Tensor field f[a0 .. a0 + LANES - 1] as rows of lane vectors (vec.py)."""
+        return [[self._lane_load_entry(a0, f, i, j) for j in ti.static(range(self.dim))]
+                for i in ti.static(range(self.dim))]
+
+    @ti.func
+    def _lane_sps_tensor(self, a0, on: ti.template()):
+        """T_a / rho_a^2 (T = 2 rho nu_t S, terms.smagorinsky) as rows of lane vectors where on has WITH_SPS."""
+        if ti.static(on & WITH_SPS):
+            return self._lane_load_tensor(a0, self.tau_r2)
+        else:
+            return ()
+
+    @ti.func
+    def _lane_load_entry(self, a0, f: ti.template(), i: ti.template(), j: ti.template()):
+        """Lane vector of entry (i, j) of tensor field f[a0 .. a0 + LANES - 1]."""
+        out = ti.Vector.zero(float, LANES)
+        for l in ti.static(range(LANES)):
+            out[l] = f[a0 + l][i, j]
+        return out
+
+    @ti.func
+    def _sum_zero(self, rows: ti.template()):
+        """A sum over the neighbours of `rows` components (entries) of each lane, all 0: a rows x LANES matrix."""
+        return ti.Matrix.zero(float, rows, LANES)
+
+    @ti.func
+    def _sum_add(self, S: ti.template(), P: ti.template()):
+        """S += P: P a vector of lane vectors, or a tensor as rows of them (entry (i, j) into row i dim + j)."""
+        if ti.static(vec.of_lanes(P[0])):
+            for i in ti.static(range(len(P))):
+                for j in ti.static(range(len(P[i]))):
+                    for l in ti.static(range(LANES)):
+                        S[i * ti.static(self.dim) + j, l] += P[i][j][l]
+        else:
+            for k in ti.static(range(len(P))):
+                for l in ti.static(range(LANES)):
+                    S[k, l] += P[k][l]
+
+    @ti.func
+    def _rows(self, S: ti.template()):
+        """The dim rows of vector sum S as a list of lane vectors (a vector of lane vectors, vec.py)."""
+        return [ti.Vector([S[k, l] for l in ti.static(range(LANES))]) for k in ti.static(range(self.dim))]
 
     @ti.func
     def _lane_own(self, a0, a1):
@@ -76,8 +134,8 @@ class LanePasses:
 
     # Stores back to the fields, lane by lane, component by component, each lane's store in its own branch:
     # no block then holds one lane's components side by side, which the SLP vectoriser would pack into a
-    # vector, a lane at a time, instead of packing the lanes (measured, present, 40k, 1 thread: _update_lanes
-    # 17 ms with a matrix store a lane, 6.2 ms so).
+    # vector, a lane at a time, instead of packing the lanes (measured, present, 40k, 2D, 1 thread:
+    # _update_lanes 17 ms with a matrix store a lane, 6.2 ms so).
     @ti.func
     def _lane_store(self, a0, a1, f: ti.template(), M):
         """f[a] = M of each lane a in [a0, a1)."""
@@ -86,33 +144,44 @@ class LanePasses:
                 f[a0 + l] = M[l]
 
     @ti.func
-    def _lane_store_vec(self, a0, a1, f: ti.template(), Mx, My):
-        """f[a] = (Mx, My) of each lane a in [a0, a1)."""
-        for l in ti.static(range(LANES)):
-            if a0 + l < a1:
-                f[a0 + l][0] = Mx[l]
-        for l in ti.static(range(LANES)):
-            if a0 + l < a1:
-                f[a0 + l][1] = My[l]
+    def _lane_store_vec(self, a0, a1, f: ti.template(), M: ti.template()):
+        """f[a] = (M[0], M[1](, M[2])) of each lane a in [a0, a1): M a vector of lane vectors."""
+        for k in ti.static(range(self.dim)):
+            for l in ti.static(range(LANES)):
+                if a0 + l < a1:
+                    f[a0 + l][k] = M[k][l]
 
     @ti.func
-    def _lane_checks(self, a0, a1, x1x, x1y, vx, vy, rho1):
+    def _lane_store_matrix(self, a0, a1, f: ti.template(), G: ti.template()):
+        """f[a] = the tensor of each lane a in [a0, a1), an entry at a time: G a sum of dim^2 rows (i dim + j)."""
+        for i in ti.static(range(self.dim)):
+            for j in ti.static(range(self.dim)):
+                for l in ti.static(range(LANES)):
+                    if a0 + l < a1:
+                        f[a0 + l][i, j] = G[i * self.dim + j, l]
+
+    @ti.func
+    def _lane_checks(self, a0, a1, x1: ti.template(), v: ti.template(), rho1):
         """Simulation._write_next's checks a chunk at a time, over the chunk's own lanes: a lane that left the
         domain goes into the lost bin; the others count in the divergence check, the fluid box and the wall
         depth (Simulation._wall_depth)."""
         is_own = self._lane_own(a0, a1)
         out = is_own & False
-        if ti.static(not self.periodic[0]):
-            out = out | (x1x < self.box_lo[0]) | (x1x >= self.box_hi[0])
-        if ti.static(not self.periodic[1]):
-            out = out | (x1y < self.box_lo[1]) | (x1y >= self.box_hi[1])
+        for k in ti.static(range(self.dim)):
+            if ti.static(not self.periodic[k]):
+                out = out | (x1[k] < self.box_lo[k]) | (x1[k] >= self.box_hi[k])
         keep = is_own & ~out
         ti.atomic_max(self.red[RHO_ERR][None], self._own_max(keep, ti.abs(rho1 / self.rho0 - 1.0)))
         ti.atomic_max(self.red[RHO_COMP][None], self._own_max(keep, rho1 / self.rho0 - 1.0))
-        self.red[CHECKSUM][None] += ti.select(keep, x1x + x1y + vx + vy + rho1 / self.rho0, 0.0).sum()
-        self._grow_box(ti.Vector([self._own_min(keep, x1x), self._own_min(keep, x1y)]))
-        self._grow_box(ti.Vector([self._own_max(keep, x1x), self._own_max(keep, x1y)]))
-        depth = ti.select(keep, self._wall_depth_lanes(x1x, x1y), 0.0)
+        total = x1[0]
+        for k in ti.static(range(1, self.dim)):
+            total = total + x1[k]
+        for k in ti.static(range(self.dim)):
+            total = total + v[k]
+        self.red[CHECKSUM][None] += ti.select(keep, total + rho1 / self.rho0, 0.0).sum()
+        self._grow_box(ti.Vector([self._own_min(keep, x1[k]) for k in ti.static(range(self.dim))]))
+        self._grow_box(ti.Vector([self._own_max(keep, x1[k]) for k in ti.static(range(self.dim))]))
+        depth = ti.select(keep, self._wall_depth_lanes(x1), 0.0)
         self.red[N_IN_WALL][None] += ti.select(depth > 0.0, 1.0, 0.0).sum()
         ti.atomic_max(self.red[WALL_DEPTH][None], depth.max())
         n_out = ti.select(is_own & out, 1.0, 0.0).sum()
@@ -123,33 +192,20 @@ class LanePasses:
                     self.fgrid.bin_lost(a0 + l)
 
     @ti.func
-    def _wall_depth_lanes(self, xx, xy):
+    def _wall_depth_lanes(self, x: ti.template()):
         """Simulation._wall_depth of lane positions."""
-        depth = xx * 0.0
+        depth = x[0] * 0.0
         for lo, hi in ti.static(self.solids):
-            d_in = ti.min(ti.min(xx - lo[0], hi[0] - xx), ti.min(xy - lo[1], hi[1] - xy))
+            d_in = ti.min(x[0] - lo[0], hi[0] - x[0])
+            for k in ti.static(range(1, self.dim)):
+                d_in = ti.min(d_in, ti.min(x[k] - lo[k], hi[k] - x[k]))
             depth = ti.max(depth, d_in)
         return depth
 
     @ti.func
-    def _lane_wrap(self, x1x, x1y):
+    def _lane_wrap(self, x1: ti.template()):
         """Lane positions wrapped into [lo, hi) on periodic axes (physics.md 3.8; grid.wrap)."""
-        return self.fgrid.wrap_axis(x1x, 0), self.fgrid.wrap_axis(x1y, 1)
-
-    @ti.func
-    def _lane_store_matrix(self, a0, a1, f: ti.template(), Mxx, Mxy, Myx, Myy):
-        """f[a] = [[Mxx, Mxy], [Myx, Myy]] of each lane a in [a0, a1), an entry at a time."""
-        self._lane_store_entry(a0, a1, f, 0, 0, Mxx)
-        self._lane_store_entry(a0, a1, f, 0, 1, Mxy)
-        self._lane_store_entry(a0, a1, f, 1, 0, Myx)
-        self._lane_store_entry(a0, a1, f, 1, 1, Myy)
-
-    @ti.func
-    def _lane_store_entry(self, a0, a1, f: ti.template(), i: ti.template(), j: ti.template(), M):
-        """f[a][i, j] = M of each lane a in [a0, a1)."""
-        for l in ti.static(range(LANES)):
-            if a0 + l < a1:
-                f[a0 + l][i, j] = M[l]
+        return [self.fgrid.wrap_axis(x1[k], k) for k in ti.static(range(self.dim))]
 
     @ti.func
     def _chunk_cells(self, gi: ti.template(), cc, span):
@@ -158,20 +214,20 @@ class LanePasses:
         gc, gspan = cc, span
         if ti.static(gi == 1 and self.fgrid.x_split > 1):
             k = ti.static(self.fgrid.x_split)
-            gc = ti.Vector([cc[0] // k, cc[1]])
+            gc[0] = cc[0] // k
             gspan = (cc[0] + span) // k - cc[0] // k
         return gc, gspan
 
     @ti.func
-    def _lane_pair(self, grid: ti.template(), xx, xy, b):
+    def _lane_pair(self, grid: ti.template(), xa: ti.template(), b):
         """Per lane a and neighbour b of `grid`: r_ab = x_a - x_b (minimum image on periodic axes, physics.md
         3.8), r^2 (kept >= 1e-12 h^2 for the self pair) and kernel.grad_w_factor's q, F and 1/(r^2 + eta^2)."""
         xb = self.x[b]
-        dx, dy = grid.min_image_axis(xx - xb[0], 0), grid.min_image_axis(xy - xb[1], 1)
-        r2 = ti.max(dx * dx + dy * dy, ti.static(1e-12 * self.h * self.h))
+        d = [grid.min_image_axis(xa[k] - xb[k], k) for k in ti.static(range(self.dim))]
+        r2 = ti.max(vec.dot(d, d), ti.static(1e-12 * self.h * self.h))
         q, F, inv_r2e = K.grad_w_factor(r2, ti.static(1.0 / self.h), ti.static(self.w_norm / self.h),
                                         ti.static(ETA2 * self.h * self.h))
-        return dx, dy, r2, q, F, inv_r2e
+        return d, r2, q, F, inv_r2e
 
     def _forces_lanes(self, nu_m, use_sps, div_v, eps_xsph, delta_coeff, one_pass, stats):
         """_forces over lanes (same arguments). Whether the SPS stress is on becomes a compile-time option
@@ -199,94 +255,93 @@ class LanePasses:
         if ti.static(gi == 1 and self.slip_axis >= 0):
             gn = terms.smooth_wall_gradient(g, ti.static(self.slip_axis))
             smooth = self.kind[b] == WALL_SLIP
-            return ti.select(smooth, gn[0], g[0]), ti.select(smooth, gn[1], g[1])
+            return [ti.select(smooth, gn[k], g[k]) for k in ti.static(range(self.dim))]
         else:
             return g
 
     @ti.func
-    def _lane_sums(self, cc, span, xx, xy, vx, vy, vel: ti.template(), rho_a, pa_r2, inv_rho_a, T: ti.template(),
-                   nu, dc, on: ti.template()):
+    def _lane_v_ab(self, gi: ti.template(), va: ti.template(), dv: ti.template(), b):
+        """v_ab of the viscous terms and grad v: dv = v_a - v_b for the fluid; v_a - the ghost velocity of wall b
+        (physics.md 3.6)."""
+        if ti.static(gi == 1):
+            vg = self.v_ghost[b]
+            return [va[k] - vg[k] for k in ti.static(range(self.dim))]
+        else:
+            return dv
+
+    @ti.func
+    def _lane_sums(self, cc, span, xa: ti.template(), va: ti.template(), vel: ti.template(), rho_a, pa_r2, inv_rho_a,
+                   T: ti.template(), nu, dc, on: ti.template()):
         """Simulation._pair_sums over a chunk's lanes (the same terms, bits of on and order): the pair forces'
         sum ap (pressure + viscous) and the viscous part av alone (WITH_FORCES; the SPS stress, T = T_a/rho_a^2
-        as (xx, xy, yy), with WITH_SPS), D, D_diff, the fluid's share of ap and D, grad v and the XSPH sum.
-        One sum of pressure and viscous forces, not a pressure sum and a viscous sum added after the loop: with
-        the latter LLVM left the loop about 4 x slower at 40k fluid particles."""
+        as rows of lane vectors, with WITH_SPS), D, D_diff, the fluid's share of ap and D, grad v (a sum of
+        dim^2 rows) and the XSPH sum. One sum of pressure and viscous forces, not a pressure sum and a viscous
+        sum added after the loop: with the latter LLVM left the loop about 4 x slower at 40k fluid particles (2D)."""
         m_b = ti.static(self.mass)
         rho_h_grad = ti.static(self.rho_h_grad)
+        dim = ti.static(self.dim)
         zero = rho_a * 0.0
-        apx, apy, avx, avy, D, D_diff = zero, zero, zero, zero, zero, zero
-        apfx, apfy, D_f = zero, zero, zero  # the fluid's share of the pressure and continuity sums
-        Gxx, Gxy, Gyx, Gyy = zero, zero, zero, zero
-        xsx, xsy = zero, zero
+        ap, av = self._sum_zero(dim), self._sum_zero(dim)
+        D, D_diff = zero, zero
+        apf, D_f = self._sum_zero(dim), zero  # the fluid's share of the pressure and continuity sums
+        G = self._sum_zero(dim * dim)
+        xs = self._sum_zero(dim)
         for gi, grid in ti.static(self.grids):  # 0: fluid neighbours, 1: wall neighbours
             gc, gspan = self._chunk_cells(gi, cc, span)
             for s in range(grid.n_segments):
                 b0, b1 = grid.segment_span(gc, gspan, s)
                 for b in range(b0, b1):
-                    dx, dy, r2, q, F, inv_r2e = self._lane_pair(grid, xx, xy, b)
-                    g = (F * dx, F * dy)  # grad_a W_ab = F r_ab
+                    d, r2, q, F, inv_r2e = self._lane_pair(grid, xa, b)
+                    g = vec.scale(F, d)  # grad_a W_ab = F r_ab
                     inv_rho_b = self.inv_rho[b]
                     vb = self._neighbour_v(gi, vel, b)
-                    dvx, dvy = vx - vb[0], vy - vb[1]  # v_ab
+                    dv = [va[k] - vb[k] for k in ti.static(range(dim))]  # v_ab
                     gp = self._lane_pressure_gradient(gi, g, b)  # of the pressure and continuity terms
                     if ti.static(on & WITH_FORCES and not on & ONLY_VISCOUS):
-                        px, py = terms.pressure(m_b, pa_r2, self.p_r2[b], gp)
-                        apx += px
-                        apy += py
+                        self._sum_add(ap, terms.pressure(m_b, pa_r2, self.p_r2[b], gp))
                     if ti.static(not on & ONLY_VISCOUS):
-                        D += terms.continuity(m_b, (dvx, dvy), gp)
+                        D += terms.continuity(m_b, dv, gp)
                     noslip = 1.0
                     if ti.static(gi == 1):  # no-slip walls: the ghost velocity; free-slip: left out (3.6)
                         noslip = ti.select(self.kind[b] == WALL, 1.0, 0.0)
-                        vg = self.v_ghost[b]
-                        dvx, dvy = vx - vg[0], vy - vg[1]
-                    v_ab = (dvx, dvy)
+                    v_ab = self._lane_v_ab(gi, va, dv, b)
                     if ti.static(on & WITH_FORCES and not on & ONLY_INVISCID):
-                        lx, ly = terms.laminar(noslip * m_b, nu, inv_rho_a + inv_rho_b, F * r2, inv_r2e, v_ab)
-                        apx += lx
-                        apy += ly
-                        avx += lx
-                        avy += ly
+                        lam = terms.laminar(noslip * m_b, nu, inv_rho_a + inv_rho_b, F * r2, inv_r2e, v_ab)
+                        self._sum_add(ap, lam)
+                        self._sum_add(av, lam)
                     if ti.static(on & WITH_SPS and not on & ONLY_INVISCID):
-                        sx, sy = terms.sps_stress(m_b, ((T[0], T[1]), (T[1], T[2])), self.tau_r2[b], g)
-                        apx += sx
-                        apy += sy
-                        avx += sx
-                        avy += sy
+                        sps = terms.sps_stress(m_b, T, self.tau_r2[b], g)
+                        self._sum_add(ap, sps)
+                        self._sum_add(av, sps)
                     if ti.static(on & WITH_GRAD and not on & ONLY_INVISCID):  # walls: no-slip only
-                        Gm = terms.velocity_gradient(noslip * m_b * inv_rho_b, v_ab, g)
-                        Gxx += Gm[0][0]
-                        Gxy += Gm[0][1]
-                        Gyx += Gm[1][0]
-                        Gyy += Gm[1][1]
+                        self._sum_add(G, terms.velocity_gradient(noslip * m_b * inv_rho_b, v_ab, g))
                     if ti.static(gi == 0 and on & WITH_XSPH and not on & ONLY_VISCOUS):
-                        X = terms.xsph(m_b, rho_a, self.rho[b], K.w(q, self.w_norm), (-v_ab[0], -v_ab[1]))
-                        xsx += X[0]
-                        xsy += X[1]
+                        v_ba = [-v_ab[k] for k in ti.static(range(dim))]
+                        self._sum_add(xs, terms.xsph(m_b, rho_a, self.rho[b], K.w(q, self.w_norm), v_ba))
                     if ti.static(gi == 0 and on & WITH_DELTA and not on & ONLY_VISCOUS):  # fluid-fluid pairs only (4.2)
-                        rho_h = rho_h_grad[0] * dx + rho_h_grad[1] * dy
+                        rho_h = vec.dot(rho_h_grad, d)
                         D_diff += terms.density_diffusion(m_b * inv_rho_b, rho_a - self.rho[b], rho_h, F * r2,
                                                           inv_r2e, dc)
             if ti.static(gi == 0):
-                apfx, apfy, D_f = apx - avx, apy - avy, D
-        return apx, apy, avx, avy, D, D_diff, apfx, apfy, D_f, Gxx, Gxy, Gyx, Gyy, xsx, xsy
+                apf, D_f = ap - av, D
+        return ap, av, D, D_diff, apf, D_f, G, xs
 
     @ti.func
-    def _lane_force_sums(self, cc, span, xx, xy, vx, vy, rho_a, pa_r2, inv_rho_a, T: ti.template(), nu, dc,
-                         one_pass: ti.template()):
+    def _lane_force_sums(self, cc, span, xa: ti.template(), va: ti.template(), rho_a, pa_r2, inv_rho_a,
+                         T: ti.template(), nu, dc, one_pass: ti.template()):
         """_lane_sums with the forces: in one loop over the neighbours, or where the SPS stress or grad v is on,
         in two, the inviscid terms and then the viscous ones (one loop with all of present's terms compiled
-        about 3 x slower: 31 -> 10.5 ms at 40k fluid particles, 1 thread; sph's one loop is faster than two)."""
+        about 3 x slower: 31 -> 10.5 ms at 40k fluid particles, 2D, 1 thread; sph's one loop is faster than two)."""
         if ti.static(one_pass & (WITH_SPS | WITH_GRAD)):
-            apx, apy, _, _, D, D_diff, apfx, apfy, D_f, _, _, _, _, xsx, xsy = self._lane_sums(
-                cc, span, xx, xy, vx, vy, self.v, rho_a, pa_r2, inv_rho_a, T, nu, dc,
-                WITH_FORCES | ONLY_INVISCID | one_pass)
-            _, _, avx, avy, _, _, _, _, _, Gxx, Gxy, Gyx, Gyy, _, _ = self._lane_sums(
-                cc, span, xx, xy, vx, vy, self.v, rho_a, pa_r2, inv_rho_a, T, nu, dc,
-                WITH_FORCES | ONLY_VISCOUS | one_pass)
-            return apx + avx, apy + avy, avx, avy, D, D_diff, apfx, apfy, D_f, Gxx, Gxy, Gyx, Gyy, xsx, xsy
+            inviscid = self._lane_sums(cc, span, xa, va, self.v, rho_a, pa_r2, inv_rho_a, T, nu, dc,
+                                       WITH_FORCES | ONLY_INVISCID | one_pass)
+            viscous = self._lane_sums(cc, span, xa, va, self.v, rho_a, pa_r2, inv_rho_a, T, nu, dc,
+                                      WITH_FORCES | ONLY_VISCOUS | one_pass)
+            ap, D, D_diff, apf, D_f, xs = inviscid[0], inviscid[2], inviscid[3], inviscid[4], inviscid[5], inviscid[7]
+            av, G = viscous[1], viscous[6]
+            return ap + av, av, D, D_diff, apf, D_f, G, xs
         else:
-            return self._lane_sums(cc, span, xx, xy, vx, vy, self.v, rho_a, pa_r2, inv_rho_a, T, nu, dc,
+            return self._lane_sums(cc, span, xa, va, self.v, rho_a, pa_r2, inv_rho_a, T, nu, dc,
                                    WITH_FORCES | one_pass)
 
     @ti.kernel
@@ -297,6 +352,7 @@ class LanePasses:
         XSPH (physics.md 2); SPS where one_pass has WITH_SPS; the audit's powers (3.4.2)."""
         # compile-time constants (see Simulation._forces); every particle carries rho0 dx^d (scene.py)
         m_b = ti.static(self.mass)
+        dim = ti.static(self.dim)
         self._reset_stats(FORCE_SLOTS)
         n_it, nb, per = parallel.spread(self.fgrid.n_chunks[None], ti.static(self.spread_threads))
         for it in range(n_it):  # chunk t = parallel.contiguous(it, ...): all threads share the chunks (parallel.py)
@@ -306,54 +362,52 @@ class LanePasses:
             nu, dv, eps, dc = nu_m, div_v, eps_xsph, delta_coeff  # loop-local copies (see Simulation._forces)
             a0, a1 = self.fgrid.chunk_a0[t] & 0x3FFFFFFF, self.fgrid.chunk_a1[t]  # see the module's docstring
             cc, span = self.fgrid.coord_of(self.fgrid.chunk_cell[t]), self.fgrid.chunk_span[t]
-            xx, xy = self._lane_load_vec(a0, a1, self.x)
-            vx, vy = self._lane_load_vec(a0, a1, self.v)
+            xa = self._lane_load_vec(a0, a1, self.x)
+            va = self._lane_load_vec(a0, a1, self.v)
             rho_a = self._lane_load(a0, a1, self.rho)
             pa_r2, inv_rho_a = self._lane_load(a0, a1, self.p_r2), self._lane_load(a0, a1, self.inv_rho)
-            # T_a / rho_a^2, symmetric (T = 2 rho nu_t S, terms.smagorinsky): three components
-            Txx, Txy, Tyy = rho_a * 0.0, rho_a * 0.0, rho_a * 0.0
-            if ti.static(one_pass & WITH_SPS):
-                for l in ti.static(range(LANES)):
-                    T = self.tau_r2[a0 + l]
-                    Txx[l], Txy[l], Tyy[l] = T[0, 0], T[0, 1], T[1, 1]
-            apx, apy, avx, avy, D, D_diff, apfx, apfy, D_f, Gxx, Gxy, Gyx, Gyy, xsx, xsy = self._lane_force_sums(
-                cc, span, xx, xy, vx, vy, rho_a, pa_r2, inv_rho_a, (Txx, Txy, Tyy), nu, dc, one_pass)
-            zero = rho_a * 0.0
-            adx, ady = zero, zero
+            T = self._lane_sps_tensor(a0, one_pass)
+            ap, av, D, D_diff, apf, D_f, G, xs = self._lane_force_sums(
+                cc, span, xa, va, rho_a, pa_r2, inv_rho_a, T, nu, dc, one_pass)
+            ad = self._sum_zero(dim)
             if dv != 0:
-                adx, ady = terms.div_v_term((vx, vy), D, inv_rho_a)
-            ax, ay = apx + adx, apy + ady
-            gx_body, gy_body = ti.static(self.body)
-            self._lane_store_vec(a0, a1, self.acc, ax + gx_body, ay + gy_body)
+                ad = ti.Matrix.rows(terms.div_v_term(va, D, inv_rho_a))
+            a = self._rows(ap + ad)
+            a_tot = [a[k] + ti.static(self.body[k]) for k in ti.static(range(dim))]
+            self._lane_store_vec(a0, a1, self.acc, a_tot)
             self._lane_store(a0, a1, self.drho, D + D_diff)
             if ti.static(one_pass & WITH_DELTA):
                 self._lane_store(a0, a1, self.drho_diff, D_diff)
             if ti.static(one_pass & WITH_XSPH):
-                self._lane_store_vec(a0, a1, self.xs, xsx, xsy)
+                self._lane_store_vec(a0, a1, self.xs, self._rows(xs))
             if ti.static(one_pass & WITH_GRAD):
-                self._lane_store_matrix(a0, a1, self.grad_v_n, Gxx, Gxy, Gyx, Gyy)
+                self._lane_store_matrix(a0, a1, self.grad_v_n, G)
             # the chunk's maxima and the audit's powers (physics.md 3.4.2), over its own lanes
             own = self._lane_own(a0, a1)
-            ti.atomic_max(self.red[A_MAX][None], self._own_max(own, ti.sqrt(ax * ax + ay * ay)))
-            ti.atomic_max(self.red[V_MAX][None], self._own_max(own, ti.sqrt(vx * vx + vy * vy)))
+            ti.atomic_max(self.red[A_MAX][None], self._own_max(own, ti.sqrt(vec.dot(a, a))))
+            ti.atomic_max(self.red[V_MAX][None], self._own_max(own, ti.sqrt(vec.dot(va, va))))
             ti.atomic_max(self.red[NU_MAX][None], self._own_max(own, self._lane_load(a0, a1, self.nu_t)))
-            v, a_tot = (vx, vy), (ax + gx_body, ay + gy_body)
-            self._book_power(P_VISC, Q_VISC, own, v, a_tot, (avx, avy))
-            self._book_power(P_DIVV, Q_DIVV, own, v, a_tot, (adx, ady))
-            self._book_power(P_WALL, Q_WALL, own, v, a_tot, (apx - avx - apfx, apy - avy - apfy))
+            a_visc, a_divv, a_wall = self._rows(av), self._rows(ad), self._rows(ap - av - apf)
+            self._book_power(P_VISC, Q_VISC, own, va, a_tot, a_visc)
+            self._book_power(P_DIVV, Q_DIVV, own, va, a_tot, a_divv)
+            self._book_power(P_WALL, Q_WALL, own, va, a_tot, a_wall)
             if ti.static(one_pass & ONE_PASS):
                 v_prev = self._lane_load_vec(a0, a1, self.v_prev)
-                self.red[R_VISC][None] += self._own_sum(own, terms.power(m_b, v_prev, (avx, avy)))
-                self.red[R_DIVV][None] += self._own_sum(own, terms.power(m_b, v_prev, (adx, ady)))
-                a_wall = (apx - avx - apfx, apy - avy - apfy)
+                self.red[R_VISC][None] += self._own_sum(own, terms.power(m_b, v_prev, a_visc))
+                self.red[R_DIVV][None] += self._own_sum(own, terms.power(m_b, v_prev, a_divv))
                 self.red[R_WALL][None] += self._own_sum(own, terms.power(m_b, v_prev, a_wall))
             if ti.static(one_pass & ONE_PASS):  # this pass's density rate is the one applied
                 self.red[P_WALL_IE][None] += self._own_sum(own, terms.internal_energy_rate(m_b, pa_r2, D - D_f))
                 self.red[P_DELTA][None] += self._own_sum(own, terms.internal_energy_rate(m_b, pa_r2, D_diff))
                 if ti.static(one_pass & WITH_XSPH):
-                    self.red[P_XSPH][None] += self._own_sum(own, terms.power(m_b, (eps * xsx, eps * xsy),
-                                                                             (-self.body[0], -self.body[1])))
+                    self.red[P_XSPH][None] += self._own_sum(own, self._xsph_power(eps, self._rows(xs)))
         self._pack_stats(FORCE_SLOTS, stats)
+
+    @ti.func
+    def _xsph_power(self, eps, xs: ti.template()):
+        """The XSPH displacement's power against gravity, m eps x^ . (-g) (physics.md 3.4.2), a lane vector."""
+        return terms.power(ti.static(self.mass), [eps * xs[k] for k in ti.static(range(self.dim))],
+                           [ti.static(-self.body[k]) for k in ti.static(range(self.dim))])
 
     @ti.func
     def _book_power(self, P: ti.template(), Q: ti.template(), own, v: ti.template(), a_tot: ti.template(),
@@ -374,6 +428,7 @@ class LanePasses:
         """Simulation._update over lanes: v^{n+1}, rho^{n+1} = rho^n + dt D(r^n, v^{n+1}) (+ delta-SPH), grad v,
         XSPH and r^{n+1} (physics.md 3.3, 3.5, 3.7, 4.2), with the audit's powers (3.4.2)."""
         m_b = ti.static(self.mass)  # compile-time constant: every particle carries rho0 dx^d (scene.py)
+        dim = ti.static(self.dim)
         self._reset_next_checks()
         self._reset_stats((P_WALL_IE, P_DELTA, P_XSPH))
         self._kick(dt)
@@ -385,32 +440,32 @@ class LanePasses:
             dt_, eps, dc = dt, eps_xsph, delta_coeff  # loop-local copies (see Simulation._forces)
             a0, a1 = self.fgrid.chunk_a0[t] & 0x3FFFFFFF, self.fgrid.chunk_a1[t]  # see the module's docstring
             cc, span = self.fgrid.coord_of(self.fgrid.chunk_cell[t]), self.fgrid.chunk_span[t]
-            xx, xy = self._lane_load_vec(a0, a1, self.x)
-            vx, vy = self._lane_load_vec(a0, a1, self.v_n)  # v^{n+1}
+            xa = self._lane_load_vec(a0, a1, self.x)
+            va = self._lane_load_vec(a0, a1, self.v_n)  # v^{n+1}
             rho_a = self._lane_load(a0, a1, self.rho)
             pa_r2 = self._lane_load(a0, a1, self.p_r2)
-            _, _, _, _, D, D_diff, _, _, D_f, Gxx, Gxy, Gyx, Gyy, xsx, xsy = self._lane_sums(
-                cc, span, xx, xy, vx, vy, self.v_n, rho_a, pa_r2, rho_a * 0.0, (), 0.0, dc, WITH_GRAD | on)
+            sums = self._lane_sums(cc, span, xa, va, self.v_n, rho_a, pa_r2, rho_a * 0.0, (), 0.0, dc, WITH_GRAD | on)
+            D, D_diff, D_f, G, xs_sum = sums[2], sums[3], sums[5], sums[6], sums[7]
+            xs = self._rows(xs_sum)
             rho1 = rho_a + dt_ * (D + D_diff)
-            x1x, x1y = self._lane_wrap(xx + dt_ * (vx + eps * xsx), xy + dt_ * (vy + eps * xsy))
+            x1 = self._lane_wrap([xa[k] + dt_ * (va[k] + eps * xs[k]) for k in ti.static(range(dim))])
             self._lane_store(a0, a1, self.drho, D + D_diff)  # the density rate applied (overwrites _forces')
-            self._lane_store_matrix(a0, a1, self.grad_v_n, Gxx, Gxy, Gyx, Gyy)
-            self._lane_store_vec(a0, a1, self.x_n, x1x, x1y)
+            self._lane_store_matrix(a0, a1, self.grad_v_n, G)
+            self._lane_store_vec(a0, a1, self.x_n, x1)
             if ti.static(on & WITH_XSPH):  # the displacement velocity, for the dbc walls (Simulation._wall_cell_state)
-                self._lane_store_vec(a0, a1, self.xs_n, eps * xsx, eps * xsy)
+                self._lane_store_vec(a0, a1, self.xs_n, [eps * xs[k] for k in ti.static(range(dim))])
             self._lane_store(a0, a1, self.rho_n, rho1)
             for l in ti.static(range(LANES)):
                 a = a0 + l
                 if a < a1:
                     self.pid_n[a] = self.pid[a]  # mass and kind: the same for every fluid particle
             # the new positions' cells for the next sort (grid.bin), computed on the lane vectors
-            self._lane_store(a0, a1, self.fgrid.cell_of, self.fgrid.linear_2d(x1x, x1y))
-            self._lane_checks(a0, a1, x1x, x1y, vx, vy, rho1)
+            self._lane_store(a0, a1, self.fgrid.cell_of, self.fgrid.linear_of_axes(x1))
+            self._lane_checks(a0, a1, x1, va, rho1)
             own = self._lane_own(a0, a1)
             pm_r2 = 0.5 * (pa_r2 + self._p_over_rho2(rho1))  # p / rho^2 over the step (see Simulation._update)
             self.red[P_WALL_IE][None] += self._own_sum(own, terms.internal_energy_rate(m_b, pm_r2, D - D_f))
             self.red[P_DELTA][None] += self._own_sum(own, terms.internal_energy_rate(m_b, pm_r2, D_diff))
             if ti.static(on & WITH_XSPH):
-                self.red[P_XSPH][None] += self._own_sum(own, terms.power(m_b, (eps * xsx, eps * xsy),
-                                                                         (-self.body[0], -self.body[1])))
+                self.red[P_XSPH][None] += self._own_sum(own, self._xsph_power(eps, xs))
         self._pack_stats(NEXT_SLOTS + (P_WALL_IE, P_DELTA, P_XSPH), stats)

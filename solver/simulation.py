@@ -22,8 +22,8 @@ compile-time option, so a live change that switches one on or off compiles that 
 
 In 2D on the CPU, from LANES_MIN_FLUID fluid particles, the two pair passes are _forces_lanes and
 _update_lanes (solver/lanes.py): the same terms of terms.py, evaluated for chunks of 8 particles at once,
-which the compiler turns into SIMD code. _forces and _update serve 3D, small scenes and the GPU;
-tests/test_lanes.py checks that both agree.
+which the compiler turns into SIMD code. _forces and _update serve 3D (where they are faster than the
+lanes, lanes.py), small scenes and the GPU; tests/test_lanes.py checks that both agree, in 2D and 3D.
 
 Every pass sums the energy audit's powers as it sums the terms (physics.md 3.4.2): the viscous terms, the
 -v div v term, the walls, delta-SPH and XSPH each keep their own accumulator, so the audit costs a few
@@ -66,7 +66,7 @@ from .terms import ETA2
 # faster (sph and present, 1 and 2 threads, the dam break at 800 - 5,000 fluid), at 50 and 200 the two are
 # level within the noise (docs/results/performance.md), and a scene compiles 2 - 2.7 s faster without them.
 LANES_MIN_FLUID = 800
-# where the lanes may run (2D, CPU) the fluid grid's cells are 2h / LANE_X_SPLIT wide along x: a chunk of
+# where the lanes may run (CPU, cells of 2h) the fluid grid's cells are 2h / LANE_X_SPLIT wide along x: a chunk of
 # lanes packs the particles of up to this many cells of a row, and scans a stencil row of its own width + 4h,
 # not 6h (at 40k, sph, 1 thread: 1 -> 4 took the force pass from 5.80 to 5.16 ms, the build from 0.23 to 0.38 ms)
 LANE_X_SPLIT = 4
@@ -178,13 +178,15 @@ class Simulation(LanePasses):
         self.nf = self.n_fluid
         self.nw = self.n - self.nf
         # cells of 2h (3-cell stencil) in 2D; cells of h (5-cell stencil) in 3D, where scanning 125 h^3
-        # instead of 216 h^3 wins (measured at 50k fluid: 0.42 vs 0.33 M particle-steps/s)
+        # instead of 216 h^3 wins (measured at 50k fluid: 0.42 vs 0.33 M particle-steps/s; and 104 vs 117 ms a
+        # step against cells of 2h split 4 times along x, docs/results/performance.md "3D and the lanes")
         grid_reach = (2 if d == 3 else 1) if grid_reach is None else grid_reach
         grid_args = (d, self.box_lo, self.box_hi, self.periodic, self.h)
         # the fields, those of a collected Simulation of the same layout where there is one (backend.Fields)
         self.fields = F = backend.Fields(self, "simulation")
-        # 2D on the CPU the pair passes can run over lanes of particles (solver/lanes.py); the grid lists the chunks
-        self.lanes_capable = d == 2 and self.arch == "cpu" and grid_reach == 1
+        # on the CPU with cells of 2h the pair passes can run over lanes of particles (solver/lanes.py); the grid
+        # lists the chunks
+        self.lanes_capable = self.arch == "cpu" and grid_reach == 1
         self.fgrid = NeighbourGrid(*grid_args, self.nf, offset=0, serial_scatter=(self.arch == "cpu"),
                                    reach=grid_reach, lanes=LANES if self.lanes_capable else 0,
                                    x_split=LANE_X_SPLIT if self.lanes_capable else 1, fields=F)
@@ -194,8 +196,9 @@ class Simulation(LanePasses):
         assert (self.fgrid.n_axis[0] == self.fgrid.x_split * self.wgrid.n_axis[0]
                 and self.fgrid.n_axis[1:] == self.wgrid.n_axis[1:])
         self.grids = ((0, self.fgrid), (1, self.wgrid))  # iterated with ti.static in the pair loops
-        # ... and do from LANES_MIN_FLUID fluid particles on
-        self.lanes = self.lanes_capable and self.nf >= LANES_MIN_FLUID
+        # ... and do in 2D from LANES_MIN_FLUID fluid particles on; in 3D the passes over particles are faster
+        # (docs/results/performance.md, "3D and the lanes")
+        self.lanes = self.lanes_capable and d == 2 and self.nf >= LANES_MIN_FLUID
         # the kernels of a step, launched past Taichi's Python launch path (backend.FastKernel)
         backend.fast_kernels(self, "_forces", "_update_k", "_advance_verlet", "_gather", "_sps_k", "_walls_k",
                              *(("_forces_lanes_k", "_update_lanes_k") if self.lanes_capable else ()))
@@ -294,10 +297,11 @@ class Simulation(LanePasses):
         self.energy0 = self._energy_terms()["total"]
 
     def choose_passes(self) -> None:
-        """The step's pair passes: over lanes of particles where self.lanes (2D, CPU, from LANES_MIN_FLUID
-        fluid particles), over particles elsewhere. Tests set self.lanes by hand and call this again."""
+        """The step's pair passes: over lanes of particles where self.lanes (by default 2D on the CPU, from
+        LANES_MIN_FLUID fluid particles), over particles elsewhere. Tests set self.lanes by hand (3D with
+        grid_reach=1 too) and call this again."""
         if self.lanes and not self.lanes_capable:
-            raise ValueError("the lane passes need 2D, the CPU and cells of 2h")
+            raise ValueError("the lane passes need the CPU and cells of 2h (grid_reach=1)")
         self._forces_family = self._forces_lanes if self.lanes else self._forces
         self._update_family = self._update_lanes if self.lanes else self._update
 

@@ -1,17 +1,22 @@
 """The vector algebra of the pair terms, on one particle or on a lane of particles.
 
-A vector is either a ti.Vector of scalars (one particle: the passes over particles) or a tuple of lane
-vectors, one per component (the lane passes, solver/lanes.py: element l of each is particle l of a chunk).
-A tensor is a ti.Matrix, or a tuple of rows that are tuples of lane vectors. Scalars are numbers or lane
+A vector is either a ti.Vector of scalars (one particle: the passes over particles) or a tuple (or list) of
+lane vectors, one per component (the lane passes, solver/lanes.py: element l of each is particle l of a
+chunk). A tensor is a ti.Matrix, or a tuple (or list) of rows that are tuples (or lists) of lane vectors. Scalars are numbers or lane
 vectors. Every function here is elementwise over the lanes, so terms.py writes each formula once for both.
 """
 import taichi as ti
 
 
+def of_lanes(v) -> bool:
+    """Whether v is a vector (or tensor) of lane vectors, a tuple or list of components (rows)."""
+    return isinstance(v, (tuple, list))
+
+
 @ti.func
 def entry(T: ti.template(), i: ti.template(), j: ti.template()):
     """Entry (i, j) of tensor T."""
-    if ti.static(isinstance(T, tuple)):
+    if ti.static(of_lanes(T)):
         return T[i][j]
     else:
         return T[i, j]
@@ -29,7 +34,7 @@ def dot(a: ti.template(), b: ti.template()):
 @ti.func
 def scale(c, v: ti.template()):
     """c v (c a scalar or a lane vector)"""
-    if ti.static(isinstance(v, tuple)):
+    if ti.static(of_lanes(v)):
         if ti.static(len(v) == 2):
             return c * v[0], c * v[1]
         else:
@@ -41,7 +46,7 @@ def scale(c, v: ti.template()):
 @ti.func
 def matvec(c, A: ti.template(), B: ti.template(), g: ti.template()):
     """c (A + B) . g, i.e. component i: c sum_j (A_ij + B_ij) g_j"""
-    if ti.static(isinstance(g, tuple)):
+    if ti.static(of_lanes(g)):
         if ti.static(len(g) == 2):
             return (c * ((entry(A, 0, 0) + entry(B, 0, 0)) * g[0] + (entry(A, 0, 1) + entry(B, 0, 1)) * g[1]),
                     c * ((entry(A, 1, 0) + entry(B, 1, 0)) * g[0] + (entry(A, 1, 1) + entry(B, 1, 1)) * g[1]))
@@ -60,7 +65,7 @@ def _row3(A: ti.template(), B: ti.template(), i: ti.template(), g: ti.template()
 @ti.func
 def outer(c, a: ti.template(), b: ti.template()):
     """c a (x) b, entry (i, j): c a_i b_j"""
-    if ti.static(isinstance(a, tuple)):
+    if ti.static(of_lanes(a)):
         if ti.static(len(a) == 2):
             return ((c * a[0] * b[0], c * a[0] * b[1]), (c * a[1] * b[0], c * a[1] * b[1]))
         else:
@@ -74,10 +79,9 @@ def outer(c, a: ti.template(), b: ti.template()):
 @ti.func
 def along(v: ti.template(), axis: ti.template()):
     """(v . e_axis) e_axis: the component of v along a coordinate axis, the others zero"""
-    if ti.static(isinstance(v, tuple)):  # lane vectors: the lane passes are 2D
-        ti.static_assert(len(v) == 2)
+    if ti.static(of_lanes(v)):
         z = v[axis] * 0.0
-        return (v[0], z) if ti.static(axis == 0) else (z, v[1])
+        return [v[k] if ti.static(k == axis) else z for k in ti.static(range(len(v)))]
     else:
         out = v * 0.0
         out[axis] = v[axis]

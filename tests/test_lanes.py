@@ -1,6 +1,6 @@
-"""The 2D pair passes over lanes (solver/lanes.py) against the passes over particles (Simulation._forces,
-Simulation._update): the same terms to f32 round-off, periodic axes and free-slip walls included, and
-bit-identical runs on 1 and 2 threads."""
+"""The pair passes over lanes (solver/lanes.py) against the passes over particles (Simulation._forces,
+Simulation._update): the same terms to f32 round-off, in 2D and 3D, periodic axes and free-slip walls included,
+and bit-identical runs on 1 and 2 threads."""
 import numpy as np
 import pytest
 
@@ -21,6 +21,19 @@ def jittered_column(seed):
     sc.v[f] = 0.3 * rng.standard_normal((f.sum(), 2))
     w = np.flatnonzero(sc.kind == WALL)
     sc.kind[w[::2]] = WALL_SLIP  # no-slip and free-slip walls side by side (physics.md 3.6)
+    return sc
+
+
+def jittered_column_3d(seed, across="walls"):
+    """jittered_column in 3D: the dam break 4 particles across between walls, or 8 across a periodic axis (the
+    shortest a periodic axis of cells of 2h may be: 3 x 2h = 7.8 dx)."""
+    sc = scene.dam_break(0.0146, dim=3, width_particles=4 if across == "walls" else 8, across=across)
+    rng = np.random.default_rng(seed)
+    f = sc.kind == FLUID
+    sc.x[f] += 0.15 * sc.dx * rng.uniform(-1, 1, (f.sum(), 3))
+    sc.v[f] = 0.3 * rng.standard_normal((f.sum(), 3))
+    w = np.flatnonzero(sc.kind == WALL)
+    sc.kind[w[::2]] = WALL_SLIP
     return sc
 
 
@@ -175,6 +188,50 @@ def test_lane_update_equals_the_pass_over_particles(method, delta_sph, scene_of)
         assert np.abs(moved[0][:, 0]).max() > 0.5 * sc.box_hi[0]
 
 
+@pytest.mark.parametrize("method,delta_sph,integrator,across", [("sph", 0.0, "verlet", "walls"),
+                                                               ("present", 0.1, "verlet", "walls"),
+                                                               ("xsph", 0.1, "verlet", "periodic"),
+                                                               ("present", 0.0, "symplectic", "periodic")])
+@pytest.mark.slow
+def test_lane_forces_in_3d_equal_the_pass_over_particles(method, delta_sph, integrator, across):
+    """The same code in 3D (cells of 2h, grid_reach=1; the step itself runs the passes over particles there):
+    every sum of the force pass, between walls and across a periodic axis."""
+    sim = Simulation(jittered_column_3d(7, across), Params(method=method, integrator=integrator,
+                                                           delta_sph=delta_sph), grid_reach=1)
+    assert sim.lanes_capable and not sim.lanes and sim.dim == 3
+    ref, got = _force_sums(sim, sim._forces), _force_sums(sim, sim._forces_lanes)
+    _close(got, ref)
+    assert np.abs(ref["acc"]).max() > 1.0 and np.abs(ref["drho"]).max() > 1.0
+    if method == "present" and integrator == "verlet":
+        assert np.abs(ref["grad_v_n"]).max() > 1.0
+    if method == "xsph":
+        assert np.abs(ref["xs"]).max() > 0.01
+    if delta_sph:
+        assert np.abs(ref["drho_diff"]).max() > 1.0
+
+
+@pytest.mark.parametrize("method,across", [("present", "walls"), ("xsph", "periodic")])
+@pytest.mark.slow
+def test_lane_update_in_3d_equals_the_pass_over_particles(method, across):
+    """The symplectic second pass in 3D: v, rho, r of step n+1 (wrapped across), rho rate, grad v, the checks,
+    the fluid's box and the next sort's cells."""
+    sim = Simulation(jittered_column_3d(8, across), Params(method=method, integrator="symplectic",
+                                                           delta_sph=0.1), grid_reach=1)
+    c = sim._coefficients()
+    out = []
+    for update in (sim._update, sim._update_lanes):
+        sim._prepass(c["cs_delta2"], c["use_sps"])
+        sim._forces(c["nu_m"], c["use_sps"], c["div_v"], 0.0, 0.0, 0, sim.stats)
+        update(2e-3, c["eps_xsph"], c["delta_coeff"], sim.stats)
+        out.append({k: getattr(sim, k).to_numpy()[: sim.nf].copy() for k in ("v_n", "rho_n", "x_n", "drho",
+                                                                               "grad_v_n")})
+        out[-1]["stats"] = sim.stats[3:].copy()
+        out[-1]["box"] = np.array([f[None] for f in sim.fluid_lo + sim.fluid_hi])
+        out[-1]["cell_of"] = sim.fgrid.cell_of.to_numpy()[: sim.nf].astype(float)
+    _close(out[1], out[0])
+    assert np.abs(out[0]["drho"]).max() > 1.0 and np.abs(out[0]["grad_v_n"]).max() > 1.0
+
+
 @pytest.mark.slow
 def test_tank_at_rest_with_the_lane_passes():
     """physics.md 5.1 with the lane passes switched on (the suite's tank tests run below LANES_MIN_FLUID):
@@ -203,7 +260,9 @@ def test_lanes_in_2d_on_the_cpu_from_lanes_min_fluid_on():
     small = Simulation(scene.dam_break(0.0146))  # 200 fluid particles
     assert small.lanes_capable and not small.lanes and small.pair_passes == "particles"
     assert Simulation(periodic_shear()).lanes_capable
-    assert not Simulation(scene.dam_break(0.02, dim=3)).lanes_capable
+    assert not Simulation(scene.dam_break(0.02, dim=3)).lanes_capable  # 3D: cells of h, passes over particles
+    in_3d = Simulation(scene.dam_break(0.0146, dim=3, width_particles=4, across="walls"), grid_reach=1)
+    assert in_3d.nf >= LANES_MIN_FLUID and in_3d.lanes_capable and in_3d.pair_passes == "particles"
     for dx in (0.0073, 0.00365):  # 800 and 3,200 (the default dam break) fluid particles
         big = Simulation(scene.dam_break(dx))
         assert big.nf >= LANES_MIN_FLUID and big.lanes and big.pair_passes == "lanes"
