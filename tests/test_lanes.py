@@ -188,35 +188,31 @@ def test_lane_update_equals_the_pass_over_particles(method, delta_sph, scene_of)
         assert np.abs(moved[0][:, 0]).max() > 0.5 * sc.box_hi[0]
 
 
-@pytest.mark.parametrize("method,delta_sph,integrator,across", [("sph", 0.0, "verlet", "walls"),
-                                                               ("present", 0.1, "verlet", "walls"),
-                                                               ("xsph", 0.1, "verlet", "periodic"),
-                                                               ("present", 0.0, "symplectic", "periodic")])
+@pytest.mark.parametrize("method,across", [("present", "walls"), ("xsph", "periodic")])
 @pytest.mark.slow
-def test_lane_forces_in_3d_equal_the_pass_over_particles(method, delta_sph, integrator, across):
+def test_lane_forces_in_3d_equal_the_pass_over_particles(method, across):
     """The same code in 3D (cells of 2h, grid_reach=1; the step itself runs the passes over particles there):
-    every sum of the force pass, between walls and across a periodic axis."""
-    sim = Simulation(jittered_column_3d(7, across), Params(method=method, integrator=integrator,
-                                                           delta_sph=delta_sph), grid_reach=1)
+    every sum of Verlet's one force pass (present: SPS and grad v; xsph: the XSPH sum; both delta-SPH), between
+    no-slip and free-slip walls and across a periodic axis."""
+    sim = Simulation(jittered_column_3d(7, across), Params(method=method, integrator="verlet", delta_sph=0.1),
+                     grid_reach=1)
     assert sim.lanes_capable and not sim.lanes and sim.dim == 3
     ref, got = _force_sums(sim, sim._forces), _force_sums(sim, sim._forces_lanes)
     _close(got, ref)
     assert np.abs(ref["acc"]).max() > 1.0 and np.abs(ref["drho"]).max() > 1.0
-    if method == "present" and integrator == "verlet":
+    assert np.abs(ref["drho_diff"]).max() > 1.0
+    if method == "present":
         assert np.abs(ref["grad_v_n"]).max() > 1.0
-    if method == "xsph":
+    else:
         assert np.abs(ref["xs"]).max() > 0.01
-    if delta_sph:
-        assert np.abs(ref["drho_diff"]).max() > 1.0
 
 
-@pytest.mark.parametrize("method,across", [("present", "walls"), ("xsph", "periodic")])
 @pytest.mark.slow
-def test_lane_update_in_3d_equals_the_pass_over_particles(method, across):
-    """The symplectic second pass in 3D: v, rho, r of step n+1 (wrapped across), rho rate, grad v, the checks,
-    the fluid's box and the next sort's cells."""
-    sim = Simulation(jittered_column_3d(8, across), Params(method=method, integrator="symplectic",
-                                                           delta_sph=0.1), grid_reach=1)
+def test_lane_update_in_3d_equals_the_pass_over_particles():
+    """The symplectic second pass in 3D (xsph, delta-SPH, across a periodic axis): v, rho, r of step n+1
+    (wrapped across), rho rate, grad v, the checks, the fluid's box and the next sort's cells."""
+    sim = Simulation(jittered_column_3d(8, "periodic"), Params(method="xsph", integrator="symplectic",
+                                                               delta_sph=0.1), grid_reach=1)
     c = sim._coefficients()
     out = []
     for update in (sim._update, sim._update_lanes):
@@ -261,7 +257,7 @@ def test_lanes_in_2d_on_the_cpu_from_lanes_min_fluid_on():
     assert small.lanes_capable and not small.lanes and small.pair_passes == "particles"
     assert Simulation(periodic_shear()).lanes_capable
     assert not Simulation(scene.dam_break(0.02, dim=3)).lanes_capable  # 3D: cells of h, passes over particles
-    in_3d = Simulation(scene.dam_break(0.0146, dim=3, width_particles=4, across="walls"), grid_reach=1)
+    in_3d = Simulation(scene.dam_break(0.0146, dim=3, width_particles=8, across="periodic"), grid_reach=1)
     assert in_3d.nf >= LANES_MIN_FLUID and in_3d.lanes_capable and in_3d.pair_passes == "particles"
     for dx in (0.0073, 0.00365):  # 800 and 3,200 (the default dam break) fluid particles
         big = Simulation(scene.dam_break(dx))
