@@ -178,7 +178,7 @@ class Simulation(LanePasses):
         self.nf = self.n_fluid
         self.nw = self.n - self.nf
         # cells of 2h (3-cell stencil) in 2D; cells of h (5-cell stencil) in 3D, where scanning 125 h^3
-        # instead of 216 h^3 wins (measured at 50k fluid: 0.42 vs 0.33 M particle-steps/s; and 104 vs 117 ms a
+        # instead of 216 h^3 wins (measured at 50k fluid: 0.42 vs 0.33 M particle-steps/s; and 106 vs 118 ms a
         # step against cells of 2h split 4 times along x, docs/results/performance.md "3D and the lanes")
         grid_reach = (2 if d == 3 else 1) if grid_reach is None else grid_reach
         grid_args = (d, self.box_lo, self.box_hi, self.periodic, self.h)
