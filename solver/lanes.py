@@ -47,8 +47,8 @@ LANES = 8  # particles a task evaluates at once: 8 f32 fill an AVX2 register (4 
 @ti.data_oriented
 class LanePasses:
     """Mixin of Simulation (CPU, 2D and 3D): _forces_lanes and _update_lanes, the lane forms of _forces and
-    _update. A vector of a chunk is a list of dim lane vectors, one a component (vec.py); a sum over the
-    neighbours is a ti.Matrix of dim (or dim^2) rows of LANES, a component (entry) a row."""
+    _update. A vector of a chunk is a list of dim lane vectors, one a component (vec.py); so is a sum over
+    the neighbours, of dim (or dim^2) lane vectors, each a variable."""
 
     @ti.func
     def _lane_load(self, a0, a1, f: ti.template()):
@@ -95,26 +95,36 @@ class LanePasses:
 
     @ti.func
     def _sum_zero(self, rows: ti.template()):
-        """A sum over the neighbours of `rows` components (entries) of each lane, all 0: a rows x LANES matrix."""
-        return ti.Matrix.zero(float, rows, LANES)
+        """A sum over the neighbours of `rows` components (entries) of each lane, all 0: a list of lane vectors,
+        each a variable of its own (so that a sum adds a whole lane vector at a time)."""
+        return [ti.Vector.zero(float, LANES) for _ in ti.static(range(rows))]
 
     @ti.func
     def _sum_add(self, S: ti.template(), P: ti.template()):
-        """S += P: P a vector of lane vectors, or a tensor as rows of them (entry (i, j) into row i dim + j)."""
+        """S += P: P a vector of lane vectors, or a tensor as rows of them (entry (i, j) into S[i dim + j])."""
         if ti.static(vec.of_lanes(P[0])):
-            for i in ti.static(range(len(P))):
-                for j in ti.static(range(len(P[i]))):
-                    for l in ti.static(range(LANES)):
-                        S[i * ti.static(self.dim) + j, l] += P[i][j][l]
+            for i in ti.static(range(self.dim)):
+                for j in ti.static(range(self.dim)):
+                    S[i * self.dim + j] += P[i][j]
         else:
-            for k in ti.static(range(len(P))):
-                for l in ti.static(range(LANES)):
-                    S[k, l] += P[k][l]
+            for k in ti.static(range(self.dim)):
+                S[k] += P[k]
 
     @ti.func
-    def _rows(self, S: ti.template()):
-        """The dim rows of vector sum S as a list of lane vectors (a vector of lane vectors, vec.py)."""
-        return [ti.Vector([S[k, l] for l in ti.static(range(LANES))]) for k in ti.static(range(self.dim))]
+    def _sum_set(self, S: ti.template(), P: ti.template()):
+        """S = P, a vector of lane vectors into the sum S."""
+        for k in ti.static(range(self.dim)):
+            S[k] = P[k]
+
+    @ti.func
+    def _plus(self, A: ti.template(), B: ti.template()):
+        """A + B of two vectors of lane vectors."""
+        return [A[k] + B[k] for k in ti.static(range(self.dim))]
+
+    @ti.func
+    def _minus(self, A: ti.template(), B: ti.template()):
+        """A - B of two vectors of lane vectors."""
+        return [A[k] - B[k] for k in ti.static(range(self.dim))]
 
     @ti.func
     def _lane_own(self, a0, a1):
@@ -153,12 +163,12 @@ class LanePasses:
 
     @ti.func
     def _lane_store_matrix(self, a0, a1, f: ti.template(), G: ti.template()):
-        """f[a] = the tensor of each lane a in [a0, a1), an entry at a time: G a sum of dim^2 rows (i dim + j)."""
+        """f[a] = the tensor of each lane a in [a0, a1), an entry at a time: G a sum of dim^2 entries (i dim + j)."""
         for i in ti.static(range(self.dim)):
             for j in ti.static(range(self.dim)):
                 for l in ti.static(range(LANES)):
                     if a0 + l < a1:
-                        f[a0 + l][i, j] = G[i * self.dim + j, l]
+                        f[a0 + l][i, j] = G[i * self.dim + j][l]
 
     @ti.func
     def _lane_checks(self, a0, a1, x1: ti.template(), v: ti.template(), rho1):
@@ -323,7 +333,8 @@ class LanePasses:
                         D_diff += terms.density_diffusion(m_b * inv_rho_b, rho_a - self.rho[b], rho_h, F * r2,
                                                           inv_r2e, dc)
             if ti.static(gi == 0):
-                apf, D_f = ap - av, D
+                self._sum_set(apf, self._minus(ap, av))
+                D_f = D
         return ap, av, D, D_diff, apf, D_f, G, xs
 
     @ti.func
@@ -339,7 +350,7 @@ class LanePasses:
                                       WITH_FORCES | ONLY_VISCOUS | one_pass)
             ap, D, D_diff, apf, D_f, xs = inviscid[0], inviscid[2], inviscid[3], inviscid[4], inviscid[5], inviscid[7]
             av, G = viscous[1], viscous[6]
-            return ap + av, av, D, D_diff, apf, D_f, G, xs
+            return self._plus(ap, av), av, D, D_diff, apf, D_f, G, xs
         else:
             return self._lane_sums(cc, span, xa, va, self.v, rho_a, pa_r2, inv_rho_a, T, nu, dc,
                                    WITH_FORCES | one_pass)
@@ -371,15 +382,15 @@ class LanePasses:
                 cc, span, xa, va, rho_a, pa_r2, inv_rho_a, T, nu, dc, one_pass)
             ad = self._sum_zero(dim)
             if dv != 0:
-                ad = ti.Matrix.rows(terms.div_v_term(va, D, inv_rho_a))
-            a = self._rows(ap + ad)
+                self._sum_set(ad, terms.div_v_term(va, D, inv_rho_a))
+            a = self._plus(ap, ad)
             a_tot = [a[k] + ti.static(self.body[k]) for k in ti.static(range(dim))]
             self._lane_store_vec(a0, a1, self.acc, a_tot)
             self._lane_store(a0, a1, self.drho, D + D_diff)
             if ti.static(one_pass & WITH_DELTA):
                 self._lane_store(a0, a1, self.drho_diff, D_diff)
             if ti.static(one_pass & WITH_XSPH):
-                self._lane_store_vec(a0, a1, self.xs, self._rows(xs))
+                self._lane_store_vec(a0, a1, self.xs, xs)
             if ti.static(one_pass & WITH_GRAD):
                 self._lane_store_matrix(a0, a1, self.grad_v_n, G)
             # the chunk's maxima and the audit's powers (physics.md 3.4.2), over its own lanes
@@ -387,7 +398,7 @@ class LanePasses:
             ti.atomic_max(self.red[A_MAX][None], self._own_max(own, ti.sqrt(vec.dot(a, a))))
             ti.atomic_max(self.red[V_MAX][None], self._own_max(own, ti.sqrt(vec.dot(va, va))))
             ti.atomic_max(self.red[NU_MAX][None], self._own_max(own, self._lane_load(a0, a1, self.nu_t)))
-            a_visc, a_divv, a_wall = self._rows(av), self._rows(ad), self._rows(ap - av - apf)
+            a_visc, a_divv, a_wall = av, ad, self._minus(self._minus(ap, av), apf)
             self._book_power(P_VISC, Q_VISC, own, va, a_tot, a_visc)
             self._book_power(P_DIVV, Q_DIVV, own, va, a_tot, a_divv)
             self._book_power(P_WALL, Q_WALL, own, va, a_tot, a_wall)
@@ -400,7 +411,7 @@ class LanePasses:
                 self.red[P_WALL_IE][None] += self._own_sum(own, terms.internal_energy_rate(m_b, pa_r2, D - D_f))
                 self.red[P_DELTA][None] += self._own_sum(own, terms.internal_energy_rate(m_b, pa_r2, D_diff))
                 if ti.static(one_pass & WITH_XSPH):
-                    self.red[P_XSPH][None] += self._own_sum(own, self._xsph_power(eps, self._rows(xs)))
+                    self.red[P_XSPH][None] += self._own_sum(own, self._xsph_power(eps, xs))
         self._pack_stats(FORCE_SLOTS, stats)
 
     @ti.func
@@ -446,7 +457,7 @@ class LanePasses:
             pa_r2 = self._lane_load(a0, a1, self.p_r2)
             sums = self._lane_sums(cc, span, xa, va, self.v_n, rho_a, pa_r2, rho_a * 0.0, (), 0.0, dc, WITH_GRAD | on)
             D, D_diff, D_f, G, xs_sum = sums[2], sums[3], sums[5], sums[6], sums[7]
-            xs = self._rows(xs_sum)
+            xs = xs_sum
             rho1 = rho_a + dt_ * (D + D_diff)
             x1 = self._lane_wrap([xa[k] + dt_ * (va[k] + eps * xs[k]) for k in ti.static(range(dim))])
             self._lane_store(a0, a1, self.drho, D + D_diff)  # the density rate applied (overwrites _forces')
