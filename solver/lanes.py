@@ -28,7 +28,7 @@ the lanes; the chunks of split cells bring the neighbour loops a particle from 9
 The code is the same in 2D and 3D (a vector is a list of dim lane vectors), and the step runs it in 2D only.
 In 3D a chunk's stencil, (4h + its length) x 6h x 6h, holds about 5 times its particles' neighbours (2D: 2
 times), so the lanes evaluate more pairs than the pass over particles, whose loop skips a pair beyond 2h:
-the force pass takes 1.7 - 1.8 times as long at 3,200 fluid particles and 2.2 - 2.3 times at 50k
+a step takes 1.35 - 1.55 times as long at 3,200 fluid particles and 2.2 - 2.5 times at 50k
 (docs/results/performance.md, "3D and the lanes"). tests/test_lanes.py checks the 3D form all the same.
 """
 import taichi as ti
