@@ -184,6 +184,33 @@ def test_gif_fallback_without_ffmpeg_and_a_grid(tmp_path, capsys, monkeypatch):
 
 
 @pytest.mark.slow
+def test_a_failed_frame_write_stops_with_one_line_and_keeps_the_frames_before(tmp_path, capsys, monkeypatch):
+    """The frames are written on a thread of their own (app.fileio.WriteQueue): a disk that fills at the third
+    PNG stops the run with one line naming the file, keeps frames 0 and 1, writes none after the failed one
+    and leaves no part of the video."""
+    import errno
+
+    from app import render
+    real, calls = render.write_png, []
+
+    def failing(path, img):
+        calls.append(path)
+        if len(calls) == 3:
+            raise OSError(errno.ENOSPC, "No space left on device", str(path))
+        real(path, img)
+
+    monkeypatch.setattr(render, "write_png", failing)
+    video, frames_dir = tmp_path / "c.mp4", tmp_path / "frames"
+    rc = main_compare([*COARSE, "--t-end", "0.1", "--size", "320x128", "--video", str(video), "--frames",
+                       str(frames_dir), "--methods", "sph,present"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "frame_00002.png" in err[0] and "No space left" in err[0]
+    assert sorted(p.name for p in frames_dir.iterdir()) == ["frame_00000.png", "frame_00001.png"]
+    assert len(calls) == 3  # frames 3 - 5 were dropped, not written after the missing one
+    assert not video.exists() and not list(tmp_path.glob(".c.*"))  # no video, no temporary part of it
+
+
+@pytest.mark.slow
 def test_shared_kernels_equal_one_simulation_per_method(tmp_path):
     recs = []
     for mode in ("shared", "per-method"):

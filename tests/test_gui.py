@@ -417,6 +417,9 @@ def test_offscreen_window_with_a_script(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["log.jsonl", "out", "s.txt"]  # no imgui.ini left
     videos = [e for e in ev if e["event"] == "record_stop"]  # frames 8 to 11
     assert len(videos) == 1 and Path(videos[0]["path"]).exists() and videos[0]["frames"] == 4
+    import imageio.v2 as imageio  # the recorder writes on a thread of its own: all 4 frames are in the file
+    with imageio.get_reader(videos[0]["path"]) as rd:
+        assert sum(1 for _ in rd) == 4
 
 
 # ---------------------------------------------------------------- a real window, real input
