@@ -2,8 +2,9 @@
 
 A vector is either a ti.Vector of scalars (one particle: the passes over particles) or a tuple (or list) of
 lane vectors, one per component (the lane passes, solver/lanes.py: element l of each is particle l of a
-chunk). A tensor is a ti.Matrix, or a tuple (or list) of rows that are tuples (or lists) of lane vectors. Scalars are numbers or lane
-vectors. Every function here is elementwise over the lanes, so terms.py writes each formula once for both.
+chunk). A tensor is a ti.Matrix, or a tuple (or list) of rows that are tuples (or lists) of lane vectors.
+Scalars are numbers or lane vectors. Every function here is elementwise over the lanes, so terms.py writes
+each formula once for both.
 """
 import taichi as ti
 
