@@ -284,8 +284,8 @@ class LanePasses:
                    T: ti.template(), nu, dc, on: ti.template()):
         """Simulation._pair_sums over a chunk's lanes (the same terms, bits of on and order): the pair forces'
         sum ap (pressure + viscous) and the viscous part av alone (WITH_FORCES; the SPS stress, T = T_a/rho_a^2
-        as rows of lane vectors, with WITH_SPS), D, D_diff, the fluid's share of ap and D, grad v (a sum of
-        dim^2 rows) and the XSPH sum. One sum of pressure and viscous forces, not a pressure sum and a viscous
+        as rows of lane vectors, with WITH_SPS), D, D_diff, the fluid's share of ap and D, grad v (dim^2
+        entries, i dim + j) and the XSPH sum. One sum of pressure and viscous forces, not a pressure sum and a viscous
         sum added after the loop: with the latter LLVM left the loop about 4 x slower at 40k fluid particles (2D)."""
         m_b = ti.static(self.mass)
         rho_h_grad = ti.static(self.rho_h_grad)
