@@ -12,29 +12,27 @@ from test_parallel import assert_same_on_1_and_2_threads
 SUMS = ("acc", "drho", "drho_diff", "grad_v_n", "xs")
 
 
-def jittered_column(seed):
-    """A jittered, moving dam-break column (walls, a free surface, every term), half its walls free-slip."""
-    sc = scene.dam_break(0.0073)
+def _jitter(sc, seed):
+    """Scene sc with its fluid jittered (0.15 dx) and moving (0.3 m/s noise), half its walls free-slip."""
     rng = np.random.default_rng(seed)
     f = sc.kind == FLUID
-    sc.x[f] += 0.15 * sc.dx * rng.uniform(-1, 1, (f.sum(), 2))
-    sc.v[f] = 0.3 * rng.standard_normal((f.sum(), 2))
+    sc.x[f] += 0.15 * sc.dx * rng.uniform(-1, 1, (f.sum(), sc.dim))
+    sc.v[f] = 0.3 * rng.standard_normal((f.sum(), sc.dim))
     w = np.flatnonzero(sc.kind == WALL)
     sc.kind[w[::2]] = WALL_SLIP  # no-slip and free-slip walls side by side (physics.md 3.6)
     return sc
 
 
+def jittered_column(seed):
+    """A jittered, moving dam-break column (walls, a free surface, every term), half its walls free-slip."""
+    return _jitter(scene.dam_break(0.0073), seed)
+
+
 def jittered_column_3d(seed, across="walls"):
     """jittered_column in 3D: the dam break 4 particles across between walls, or 8 across a periodic axis (the
     shortest a periodic axis of cells of 2h may be: 3 x 2h = 7.8 dx)."""
-    sc = scene.dam_break(0.0146, dim=3, width_particles=4 if across == "walls" else 8, across=across)
-    rng = np.random.default_rng(seed)
-    f = sc.kind == FLUID
-    sc.x[f] += 0.15 * sc.dx * rng.uniform(-1, 1, (f.sum(), 3))
-    sc.v[f] = 0.3 * rng.standard_normal((f.sum(), 3))
-    w = np.flatnonzero(sc.kind == WALL)
-    sc.kind[w[::2]] = WALL_SLIP
-    return sc
+    return _jitter(scene.dam_break(0.0146, dim=3, width_particles=4 if across == "walls" else 8, across=across),
+                   seed)
 
 
 def periodic_shear(drift=0.0, nx=24):
@@ -59,6 +57,21 @@ def _force_sums(sim, forces):
     forces(c["nu_m"], c["use_sps"], c["div_v"], c["eps_xsph"], c["delta_coeff"], c["one_pass"], sim.stats)
     out = {k: getattr(sim, k).to_numpy()[: sim.nf].copy() for k in SUMS}
     out["stats"] = sim.stats[:3].copy()
+    return out
+
+
+def _update_sums(sim, update, dt):
+    """The symplectic force pass, then update (Simulation._update or _update_lanes) over dt: step n+1's v, rho
+    and r, the density rate, grad v, the checks and the energy audit's powers, the fluid's bounding box (the
+    walls' dryness test reads it) and the cells for the next sort (the lost bin for a particle out of the box)."""
+    c = sim._coefficients()
+    sim._prepass(c["cs_delta2"], c["use_sps"])
+    sim._forces(c["nu_m"], c["use_sps"], c["div_v"], 0.0, 0.0, 0, sim.stats)
+    update(dt, c["eps_xsph"], c["delta_coeff"], sim.stats)
+    out = {k: getattr(sim, k).to_numpy()[: sim.nf].copy() for k in ("v_n", "rho_n", "x_n", "drho", "grad_v_n")}
+    out["stats"] = sim.stats[3:].copy()
+    out["box"] = np.array([f[None] for f in sim.fluid_lo + sim.fluid_hi])
+    out["cell_of"] = sim.fgrid.cell_of.to_numpy()[: sim.nf].astype(float)
     return out
 
 
@@ -166,20 +179,8 @@ def test_lane_update_equals_the_pass_over_particles(method, delta_sph, scene_of)
     sc = jittered_column(6) if scene_of == "column" else periodic_shear(drift=1.0)
     dt = 2e-3 if scene_of == "column" else 1e-2  # one update, not a run: 1 cm, so particles cross x = L
     sim = Simulation(sc, Params(method=method, integrator="symplectic", delta_sph=delta_sph))
-    c = sim._coefficients()
     x0 = sim.x.to_numpy()[: sim.nf].copy()
-    out = []
-    for update in (sim._update, sim._update_lanes):
-        sim._prepass(c["cs_delta2"], c["use_sps"])
-        sim._forces(c["nu_m"], c["use_sps"], c["div_v"], 0.0, 0.0, 0, sim.stats)
-        update(dt, c["eps_xsph"], c["delta_coeff"], sim.stats)
-        out.append({k: getattr(sim, k).to_numpy()[: sim.nf].copy() for k in ("v_n", "rho_n", "x_n", "drho",
-                                                                               "grad_v_n")})
-        out[-1]["stats"] = sim.stats[3:].copy()  # the checks and the energy audit's powers
-        # the fluid's bounding box (the walls' dryness test reads it) and the cells for the next sort (the lost
-        # bin for a particle out of the box)
-        out[-1]["box"] = np.array([f[None] for f in sim.fluid_lo + sim.fluid_hi])
-        out[-1]["cell_of"] = sim.fgrid.cell_of.to_numpy()[: sim.nf].astype(float)
+    out = [_update_sums(sim, update, dt) for update in (sim._update, sim._update_lanes)]
     _close(out[1], out[0])
     moved = [o["x_n"] - x0 for o in out]  # the displacement itself, to the round-off of r (f32 ulp)
     assert np.abs(moved[1] - moved[0]).max() <= 1e-4 * np.abs(moved[0]).max()
@@ -210,22 +211,16 @@ def test_lane_forces_in_3d_equal_the_pass_over_particles(method, across):
 @pytest.mark.slow
 def test_lane_update_in_3d_equals_the_pass_over_particles():
     """The symplectic second pass in 3D (xsph, delta-SPH, across a periodic axis): v, rho, r of step n+1
-    (wrapped across), rho rate, grad v, the checks, the fluid's box and the next sort's cells."""
-    sim = Simulation(jittered_column_3d(8, "periodic"), Params(method="xsph", integrator="symplectic",
-                                                               delta_sph=0.1), grid_reach=1)
-    c = sim._coefficients()
-    out = []
-    for update in (sim._update, sim._update_lanes):
-        sim._prepass(c["cs_delta2"], c["use_sps"])
-        sim._forces(c["nu_m"], c["use_sps"], c["div_v"], 0.0, 0.0, 0, sim.stats)
-        update(2e-3, c["eps_xsph"], c["delta_coeff"], sim.stats)
-        out.append({k: getattr(sim, k).to_numpy()[: sim.nf].copy() for k in ("v_n", "rho_n", "x_n", "drho",
-                                                                               "grad_v_n")})
-        out[-1]["stats"] = sim.stats[3:].copy()
-        out[-1]["box"] = np.array([f[None] for f in sim.fluid_lo + sim.fluid_hi])
-        out[-1]["cell_of"] = sim.fgrid.cell_of.to_numpy()[: sim.nf].astype(float)
+    (wrapped across: the fluid drifts 1.5 cm along z in the step), rho rate, grad v, the checks, the fluid's box
+    and the next sort's cells."""
+    sc = jittered_column_3d(8, "periodic")
+    sc.v[sc.kind == FLUID, 2] += 7.5  # m/s, over dt = 2 ms
+    sim = Simulation(sc, Params(method="xsph", integrator="symplectic", delta_sph=0.1), grid_reach=1)
+    z0 = sim.x.to_numpy()[: sim.nf, 2].copy()
+    out = [_update_sums(sim, update, 2e-3) for update in (sim._update, sim._update_lanes)]
     _close(out[1], out[0])
     assert np.abs(out[0]["drho"]).max() > 1.0 and np.abs(out[0]["grad_v_n"]).max() > 1.0
+    assert (out[0]["x_n"][:, 2] < z0).sum() > 0.05 * sim.nf  # some particles crossed z = L and were wrapped
 
 
 @pytest.mark.slow
