@@ -259,8 +259,17 @@ class Simulation(LanePasses):
         # atomics on slots of one vector field contend across threads
         self.red = {k: F.scalar(real, ()) for k in range(N_STATS)}
         self.wall_wet = F.scalar(ti.i32, self.wgrid.n_cells)  # 1 where a wall cell had fluid near last prepass
-        self.wall_cells = F.scalar(ti.i32, max(self.nw, 1))  # the non-empty wall cells (built once)
+        self.wall_cells = F.scalar(ti.i32, max(self.nw, 1))  # the non-empty wall cells (built once), by layer
         self.n_wall_cells = 0
+        # the walls' pass visits the layers of wall cells near the fluid only (_wall_cell_range): layers along the
+        # body force's axis, where the fluid fills the low ones of a tall tank and most of the box stays dry.
+        # wall_layer_start[j]: the first of wall_cells in layer j; wall_layers_last: the layers near the fluid at
+        # the last pass; wall_range: the cells [k0, k1) this pass visits
+        self.wall_layer_axis = int(np.argmax(np.abs(np.asarray(self.body))))
+        self.wall_layer_start = F.scalar(ti.i32, self.wgrid.n_axis[self.wall_layer_axis] + 1)
+        self.wall_layers_last = F.scalar(ti.i32, 2)
+        self.wall_range = F.scalar(ti.i32, 2)
+        self._walls_full = True  # the next walls' pass visits every wall cell (after a load: all start wet)
         self._sps_clear = True  # nu_t and T / rho^2 of the fluid are all 0 (see _prepass)
         # bounding box of the fluid, one 0-D field per axis and side (thread-local atomics, see red)
         self.fluid_lo = [F.scalar(real, ()) for _ in range(d)]
@@ -413,9 +422,16 @@ class Simulation(LanePasses):
             self.wgrid.build(self.x_n, self.nw)
             self._gather(self.wgrid.perm, self.nf, self.nw, False, True, True, False, False)  # walls: no Verlet state
             cells = np.flatnonzero(np.diff(self.wgrid.cell_start.to_numpy()[: self.wgrid.n_cells + 1]) > 0)
+            # by layer along wall_layer_axis (stable: the linear order within a layer), and each layer's start
+            layer = np.unravel_index(cells, self.wgrid.n_axis[::-1])[self.dim - 1 - self.wall_layer_axis]
+            cells = cells[np.argsort(layer, kind="stable")]
+            n_layers = self.wgrid.n_axis[self.wall_layer_axis]
+            start = np.searchsorted(np.sort(layer), np.arange(n_layers + 1)).astype(np.int32)
             self.wall_cells.from_numpy(np.pad(cells.astype(np.int32), (0, self.wall_cells.shape[0] - len(cells))))
+            self.wall_layer_start.from_numpy(start)
             self.n_wall_cells = len(cells)
         self._init_walls()
+        self._walls_full = True
         if p_walls is not None and self.nw:
             self._set_wall_pressure(np.ascontiguousarray(np.asarray(p_walls), dtype=np_real))
         self._sort(after_load=True)
@@ -542,21 +558,46 @@ class Simulation(LanePasses):
         steps is whole: read-outs need not touch the walls."""
         if self.n_wall_cells:
             mode = ADAMI if (from_fluid and self.wall_model == DBC) else self.wall_model
-            self._walls_k(dt_wall, mode, self._xsph_on() and not from_fluid, self.stats)
+            self._walls_k(dt_wall, mode, self._xsph_on() and not from_fluid, 1 if self._walls_full else 0,
+                          self.stats)
+            self._walls_full = False
 
     @ti.kernel
-    def _walls_k(self, dt_wall: float, mode: ti.template(), with_xs: ti.template(), stats: ti.types.ndarray()):
-        """One loop over the non-empty wall cells, parallel where serial_walls is off. Each of its blocks
-        (parallel.py) holds every nb-th wall cell: the wet ones lie together low in the tank, and are so shared
-        out among the threads."""
+    def _walls_k(self, dt_wall: float, mode: ti.template(), with_xs: ti.template(), full: ti.i32,
+                 stats: ti.types.ndarray()):
+        """One loop over the non-empty wall cells of the layers near the fluid (every one where full),
+        parallel where serial_walls is off. Each of its blocks (parallel.py) holds every nb-th wall cell: the
+        wet ones lie together low in the tank, and are so shared out among the threads."""
         self._reset_stats((DE_STORED, RHO_WALL_ERR, DE_STORED_XSPH))
-        n_it, nb, _ = parallel.spread(self.n_wall_cells, ti.static(self.spread_threads))
+        self._wall_cell_range(full)
+        k0, n = self.wall_range[0], self.wall_range[1] - self.wall_range[0]
+        n_it, nb, _ = parallel.spread(n, ti.static(self.spread_threads))
         ti.loop_config(serialize=self.serial_walls)
         for it in range(n_it):
-            k = parallel.strided(it, nb, self.n_wall_cells)
+            k = parallel.strided(it, nb, n)
             if k >= 0:
-                self._wall_cell_state(k, dt_wall, mode, with_xs)
+                self._wall_cell_state(k0 + k, dt_wall, mode, with_xs)
         self._pack_stats((DE_STORED, RHO_WALL_ERR, DE_STORED_XSPH), stats)
+
+    @ti.func
+    def _wall_cell_range(self, full):
+        """wall_range := the wall cells of the layers (along wall_layer_axis) that can pass _near_fluid_box now,
+        one layer of rounding more each side, and those of the last pass's (a cell wet then is visited once
+        more, so that an Adami wall that dried is written dry); every layer where full, or where the fluid's box
+        is empty or not finite. The cells left out are dry: the pass would leave them as they are."""
+        ax = ti.static(self.wall_layer_axis)
+        n_layers = ti.static(self.wgrid.n_axis[self.wall_layer_axis])
+        margin = ti.static(2.0 * K.SUPPORT * self.h)  # _near_fluid_box's
+        lo, hi = self.fluid_lo[ax][None], self.fluid_hi[ax][None]
+        j0, j1 = 0, n_layers - 1
+        if lo <= hi and hi - lo < 1e20:  # else no fluid (the box is reset to +-1e30) or a non-finite position
+            j0 = ti.max(self.wgrid.cell_axis(lo - margin, ax) - 1, 0)
+            j1 = ti.min(self.wgrid.cell_axis(hi + margin, ax) + 1, n_layers - 1)
+        v0, v1 = 0, n_layers - 1
+        if full == 0:
+            v0, v1 = ti.min(j0, self.wall_layers_last[0]), ti.max(j1, self.wall_layers_last[1])
+        self.wall_layers_last[0], self.wall_layers_last[1] = j0, j1
+        self.wall_range[0], self.wall_range[1] = self.wall_layer_start[v0], self.wall_layer_start[v1 + 1]
 
     @ti.func
     def _wall_cell_state(self, k, dt_wall, mode: ti.template(), with_xs: ti.template()):

@@ -126,3 +126,29 @@ def test_a_smooth_plane_bed_pushes_the_fluid_normally_only():
         slide[axis] = _slide_over_approach(sc, axis, 0, 1, f)  # continuity: the smooth bed senses the approach only
     assert fx[1] < 1e-6 and slide[1] < 1e-5
     assert fx[None] > 1e-4 and slide[None] > 1e-3
+
+
+@pytest.mark.parametrize("walls", ["dbc", "adami"])
+def test_the_walls_pass_visits_the_layers_near_the_fluid_only(walls):
+    """The walls' pass visits the wall cells of the layers (along the body force) within reach of the fluid's
+    box and of the last pass's, not the dry top of a tall tank: the state after the column has fallen (its box
+    shrinking: Adami walls that dried are written dry) equals, bit for bit, that of passes over every cell."""
+    def run(full):
+        sim = Simulation(scene.dam_break(0.0146, walls=walls), Params(method="sph"))
+        visited = []
+        for _ in range(400):
+            sim._walls_full = full
+            sim.step()
+            k0, k1 = sim.wall_range.to_numpy()
+            visited.append(k1 - k0)
+        return sim, visited
+
+    sim, visited = run(False)
+    ref, every = run(True)
+    assert set(every) == {ref.n_wall_cells}
+    # the tank is 10 columns of fluid high: most of its side walls lie above the reach of the fluid
+    assert max(visited) < 0.5 * sim.n_wall_cells
+    a, b = sim.snapshot(), ref.snapshot()
+    for name in ("x", "v", "rho", "p"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert sim.t == ref.t
