@@ -133,6 +133,19 @@ class NeighbourGrid:
         return c
 
     @ti.func
+    def stencil_clearance(self, x):
+        """The least distance from position x to a point outside the stencil of its cell (reach cells each side,
+        reach_x along x): a particle that the stencil leaves out lies at least this far, 2h plus x's distance
+        to the nearer face of its cell along the tightest axis."""
+        c = self.cell_coord(x)
+        clear = 1e30
+        for k in ti.static(range(self.dim)):
+            reach_k = ti.static(self.reach_x if k == 0 else self.reach)
+            off = x[k] - (self.lo[k] + c[k] * self.cell_size[k])  # outside [0, size) only where c is clamped
+            clear = ti.min(clear, reach_k * self.cell_size[k] + ti.min(off, self.cell_size[k] - off))
+        return clear
+
+    @ti.func
     def coord_of(self, lin):
         """Cell coordinates of a linear cell index (inverse of linear)."""
         c = ti.Vector.zero(ti.i32, self.dim)

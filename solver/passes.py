@@ -38,9 +38,12 @@ DE_STORED_XSPH = 23
 # m a_k . v^n, m a_k . a and m a_k . v^{n-1} of the kernel correction's part of the pressure force (force pass with
 # it on): the work continuity does not balance (physics.md 4.5)
 P_KGC, Q_KGC, R_KGC = 24, 25, 26
-N_STATS = 27
+# the largest squared displacement of a fluid particle over the step (update over particles, where the walls'
+# pass skips wall particles that stay dry: Simulation.wall_skip), and the wall particles the walls' pass computed
+DISP2_MAX, N_WALLS_DONE = 27, 28
+N_STATS = 29
 # the reductions of the checks of step n+1 (update)
-NEXT_SLOTS = (RHO_ERR, CHECKSUM, N_OUT, N_IN_WALL, WALL_DEPTH, RHO_COMP)
+NEXT_SLOTS = (RHO_ERR, CHECKSUM, N_OUT, N_IN_WALL, WALL_DEPTH, RHO_COMP, DISP2_MAX)
 # the reductions a force pass writes
 FORCE_SLOTS = (A_MAX, V_MAX, NU_MAX, P_VISC, P_DIVV, P_WALL, P_WALL_IE, P_DELTA, P_XSPH, Q_VISC, Q_DIVV, Q_WALL,
                R_VISC, R_DIVV, R_WALL, P_KGC, Q_KGC, R_KGC)

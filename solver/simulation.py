@@ -57,7 +57,7 @@ from .params import Params
 from .passes import (A_MAX, ADAMI, CHECKSUM, booked_work, DBC, DE_STORED, DE_STORED_XSPH, FORCE_SLOTS, N_IN_WALL, NEXT_SLOTS, RHO_COMP, N_OUT, N_STATS, NU_MAX, ONE_PASS,
                      P_DELTA, P_DIVV, P_KGC, P_VISC, P_WALL, P_WALL_IE, P_XSPH, Q_DIVV, Q_KGC, Q_VISC, Q_WALL, R_DIVV, R_KGC,
                      R_VISC, R_WALL,
-                     RHO_ERR, RHO_WALL_ERR,
+                     RHO_ERR, RHO_WALL_ERR, DISP2_MAX, N_WALLS_DONE,
                      V_MAX, WALL_CODE, WALL_DEPTH, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_KGC, WITH_XSPH)
 from .scene import FLUID, LOST, WALL, WALL_SLIP, Scene
 from .terms import ETA2
@@ -270,6 +270,23 @@ class Simulation(LanePasses):
         self.wall_layers_last = F.scalar(ti.i32, 2)
         self.wall_range = F.scalar(ti.i32, 2)
         self._walls_full = True  # the next walls' pass visits every wall cell (after a load: all start wet)
+        # In a wet wall cell the pass skips a wall particle that was dry (no fluid within 2h) when it was last
+        # computed and has stayed so: wall_clear, its distance to the nearest fluid then less 2h (<= 0: not
+        # dry), less the fluid's largest displacement in each step since, stays > 0. Such a particle's state is
+        # what computing it would give (p, rho, the ghost velocity stay; DBC: rho_w >= rho0). wall_wet_pass: the
+        # pass that last found the cell wet (wall_clear holds only where that was the pass before). In 3D only,
+        # where the walls' pass is some 40 % of a step and a quarter of a wet cell's particles are dry (the third
+        # wall layer, the cells at the fluid's edges); in 2D it is a few %, and the skip costs the update a
+        # reduction a particle (DISP2_MAX).
+        self.wall_skip = d == 3 and self.nw > 0
+        # compile-time: _write_next measures the displacement, the walls' pass the clearances (wall_skip itself
+        # may be turned off later: every particle of a wet cell is then computed, by the same code)
+        self._measure_disp = self._wall_skip_code = self.wall_skip
+        self.wall_clear = F.scalar(real, max(self.nw, 1))
+        self.wall_wet_pass = F.scalar(ti.i32, self.wgrid.n_cells)
+        self._wall_pass = 0
+        self._wall_mode_last = -1  # the wall model of the last walls' pass
+        self._disp_measured = False  # the last update measured the fluid's displacement (_update_pass)
         self._sps_clear = True  # nu_t and T / rho^2 of the fluid are all 0 (see _prepass)
         # bounding box of the fluid, one 0-D field per axis and side (thread-local atomics, see red)
         self.fluid_lo = [F.scalar(real, ()) for _ in range(d)]
@@ -335,8 +352,10 @@ class Simulation(LanePasses):
         no L: continuity keeps grad W, physics.md 4.5)."""
         if self.params.kernel_correction:
             self._update(dt, eps_xsph, delta_coeff, stats)
+            self._disp_measured = True
         else:
             self._update_family(dt, eps_xsph, delta_coeff, stats)
+            self._disp_measured = self._update_family == self._update  # the lane update does not measure it
 
     def _ensure_correction(self):
         """L for the current positions (physics.md 4.5) where the sort brought none: at the first step, after a
@@ -551,24 +570,33 @@ class Simulation(LanePasses):
             self.nu_t[a] = nu_t
             self.tau_r2[a] = T * self.inv_rho[a] * self.inv_rho[a]
 
-    def _walls(self, dt_wall: float = 0.0, from_fluid: bool = False):
+    def _walls(self, dt_wall: float = 0.0, from_fluid: bool = False, disp: float = 0.0):
         """The walls' state for the fluid as it is now (physics.md 3.6): Adami's extrapolation; for dbc walls the
         continuity equation over dt_wall (the step just taken; 0 after a load), or the Adami extrapolation where
         from_fluid (a fresh scene). Run after each step's sort and after a load, so that a state between two
-        steps is whole: read-outs need not touch the walls."""
+        steps is whole: read-outs need not touch the walls. disp: the fluid's largest displacement since the last
+        pass [m], < 0 where it is not known (the lane update does not measure it): no wall particle is then
+        skipped."""
         if self.n_wall_cells:
             mode = ADAMI if (from_fluid and self.wall_model == DBC) else self.wall_model
+            self._wall_pass += 1
+            # a dry particle's state is that of the last pass where that ran the same model (after a fresh
+            # load's Adami start, p = EOS(rho0) of the first dbc pass is not Adami's p = 0)
+            skip = self.wall_skip and not self._walls_full and disp >= 0.0 and mode == self._wall_mode_last
+            self._wall_mode_last = mode
+            # the fluid's largest displacement, rounded up: the dry walls' clearance shrinks by it (_wall_cell_state)
+            disp_up = 1.0001 * disp + 1e-6 * self.h if skip else 0.0
             self._walls_k(dt_wall, mode, self._xsph_on() and not from_fluid, 1 if self._walls_full else 0,
-                          self.stats)
+                          self._wall_pass, disp_up, 1 if skip else 0, self.stats)
             self._walls_full = False
 
     @ti.kernel
-    def _walls_k(self, dt_wall: float, mode: ti.template(), with_xs: ti.template(), full: ti.i32,
-                 stats: ti.types.ndarray()):
+    def _walls_k(self, dt_wall: float, mode: ti.template(), with_xs: ti.template(), full: ti.i32, pass_no: ti.i32,
+                 disp: float, skip: ti.i32, stats: ti.types.ndarray()):
         """One loop over the non-empty wall cells of the layers near the fluid (every one where full),
         parallel where serial_walls is off. Each of its blocks (parallel.py) holds every nb-th wall cell: the
         wet ones lie together low in the tank, and are so shared out among the threads."""
-        self._reset_stats((DE_STORED, RHO_WALL_ERR, DE_STORED_XSPH))
+        self._reset_stats((DE_STORED, RHO_WALL_ERR, DE_STORED_XSPH, N_WALLS_DONE))
         self._wall_cell_range(full)
         k0, n = self.wall_range[0], self.wall_range[1] - self.wall_range[0]
         n_it, nb, _ = parallel.spread(n, ti.static(self.spread_threads))
@@ -576,8 +604,8 @@ class Simulation(LanePasses):
         for it in range(n_it):
             k = parallel.strided(it, nb, n)
             if k >= 0:
-                self._wall_cell_state(k0 + k, dt_wall, mode, with_xs)
-        self._pack_stats((DE_STORED, RHO_WALL_ERR, DE_STORED_XSPH), stats)
+                self._wall_cell_state(k0 + k, dt_wall, mode, with_xs, pass_no, disp, skip)
+        self._pack_stats((DE_STORED, RHO_WALL_ERR, DE_STORED_XSPH, N_WALLS_DONE), stats)
 
     @ti.func
     def _wall_cell_range(self, full):
@@ -600,11 +628,12 @@ class Simulation(LanePasses):
         self.wall_range[0], self.wall_range[1] = self.wall_layer_start[v0], self.wall_layer_start[v1 + 1]
 
     @ti.func
-    def _wall_cell_state(self, k, dt_wall, mode: ti.template(), with_xs: ti.template()):
+    def _wall_cell_state(self, k, dt_wall, mode: ti.template(), with_xs: ti.template(), pass_no, disp, skip):
         """The wall particles of non-empty wall cell k (physics.md 3.6), one dryness test a cell: Adami's
         extrapolated pressure (walls.adami_state), or the dbc walls' continuity (walls.dbc_density); and the
         no-slip ghost velocity of both (walls.ghost_velocity). with_xs: the fluid moves with v + eps x^ (XSPH),
-        and the dbc walls' continuity sees that velocity, so that a drift into the wall compresses it."""
+        and the dbc walls' continuity sees that velocity, so that a drift into the wall compresses it. Where
+        skip, a particle that stays dry is left as it is (wall_skip in __init__)."""
         c = self.wall_cells[k]
         w0, w1 = self.wgrid.cell_start[c] + self.nf, self.wgrid.cell_start[c + 1] + self.nf
         wet = 0
@@ -619,9 +648,19 @@ class Simulation(LanePasses):
         recompute = wet == 1
         if ti.static(mode == ADAMI):
             recompute = recompute or self.wall_wet[c] == 1
+        # the clearances of this cell's particles are current where the pass before found the cell wet too
+        clear_ok = skip != 0 and wet == 1 and self.wall_wet_pass[c] == pass_no - 1
+        if wet == 1:
+            self.wall_wet_pass[c] = pass_no
         if recompute:
             m_b = ti.static(self.mass)
             for a in range(w0, w1):
+                if clear_ok and self.wall_clear[a - self.nf] > disp:  # dry when last computed, and since
+                    self.wall_clear[a - self.nf] -= disp
+                    if ti.static(mode != ADAMI):  # as computing it would: its (unchanged) density in the maximum
+                        ti.atomic_max(self.red[RHO_WALL_ERR][None], ti.abs(self.rho[a] / self.rho0 - 1.0))
+                    continue
+                self.red[N_WALLS_DONE][None] += 1.0
                 xa, va = self.x[a], self.v[a]
                 ca = self.fgrid.cell_coord(xa)
                 sW, spW, D, D_xs = 0.0, 0.0, 0.0, 0.0
@@ -671,7 +710,25 @@ class Simulation(LanePasses):
                 self.rho[a] = rho_w
                 self.v_ghost[a] = walls.ghost_velocity(sW, svW, va)
                 self._pair_factors(a, 1.0 / rho_w)
+                if ti.static(self._wall_skip_code):
+                    self.wall_clear[a - self.nf] = self._wall_clearance(xa, wet == 1 and sW == 0.0)
         self.wall_wet[c] = wet
+
+    @ti.func
+    def _wall_clearance(self, xa, dry):
+        """A dry wall particle's distance to the nearest fluid particle less 2h (> 0: W = 0 for all), fluid
+        outside its stencil lying at least grid.stencil_clearance away; -1 for one with fluid within 2h or in a
+        dry cell (no fluid looked at). A loop of its own, so that the wall's sums compile as they would without."""
+        clear = -1.0
+        if dry:
+            r2_min = 1e30
+            ca = self.fgrid.cell_coord(xa)
+            for s in range(self.fgrid.n_segments):
+                b0, b1 = self.fgrid.segment(ca, s)
+                for b in range(b0, b1):
+                    r2_min = ti.min(r2_min, self.fgrid.min_image(xa - self.x[b]).norm_sqr())
+            clear = ti.min(ti.sqrt(r2_min), self.fgrid.stencil_clearance(xa)) - ti.static(K.SUPPORT * self.h)
+        return clear
 
     @ti.func
     def _p_over_rho2(self, rho):
@@ -985,6 +1042,8 @@ class Simulation(LanePasses):
             ti.atomic_max(self.red[RHO_COMP][None], rho1 / self.rho0 - 1.0)
             self.red[CHECKSUM][None] += x1.sum() + va1.sum() + rho1 / self.rho0
             self._grow_box(x1)
+            if ti.static(self._measure_disp):  # for the walls' pass (wall_skip)
+                ti.atomic_max(self.red[DISP2_MAX][None], self.fgrid.min_image(x1 - self.x[a]).norm_sqr())
             depth = self._wall_depth(x1)
             if depth > 0.0:
                 self.red[N_IN_WALL][None] += 1.0
@@ -1074,8 +1133,12 @@ class Simulation(LanePasses):
             self.verlet_steps = 0  # a later switch to Verlet starts with an Euler step
             self.grad_valid = True
         self._check(dt)
+        # the fluid's largest displacement in this step, for the walls' pass: measured by the updates over
+        # particles (_write_next), not by the lane update
+        measured = bool(c["one_pass"]) or self._disp_measured
+        disp = math.sqrt(max(float(st[DISP2_MAX]), 0.0)) if measured else -1.0
         self._timed("sort", self._sort)
-        self._timed("walls", self._walls, dt)
+        self._timed("walls", self._walls, dt, False, disp)
         de_stored, self.rho_comp_walls = float(st[DE_STORED]), float(st[RHO_WALL_ERR])  # dbc walls: rho_w >= rho0
         de_stored_xsph = float(st[DE_STORED_XSPH]) if self._xsph_on() else 0.0
         w = self.works

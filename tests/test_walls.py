@@ -152,3 +152,31 @@ def test_the_walls_pass_visits_the_layers_near_the_fluid_only(walls):
     for name in ("x", "v", "rho", "p"):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
     assert sim.t == ref.t
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("walls", ["dbc", "adami"])
+def test_3d_walls_pass_skips_the_wall_particles_that_stay_dry(walls):
+    """In 3D the walls' pass leaves alone a wall particle of a wet cell that was dry (no fluid within 2h) when
+    last computed and cannot have become wet since (the fluid's largest displacement, step by step, is less
+    than its clearance). It computes fewer wall particles than there are in the wet cells, and the run equals,
+    bit for bit, one that computes them all, through the column's fall and the impact on the far wall."""
+    from solver.passes import N_WALLS_DONE
+
+    def run(skip):
+        sim = Simulation(scene.dam_break(0.0146, dim=3, width_particles=4, across="walls", walls=walls),
+                         Params(method="xsph"))
+        sim.wall_skip = skip
+        done = 0.0
+        while sim.t < 0.25:
+            sim.step()
+            done += float(sim.stats[N_WALLS_DONE])
+        return sim, done
+
+    sim, done = run(True)
+    ref, done_all = run(False)
+    assert done < 0.9 * done_all
+    a, b = sim.snapshot(), ref.snapshot()
+    for name in ("x", "v", "rho", "p"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert sim.t == ref.t and sim.step_count == ref.step_count
