@@ -179,8 +179,12 @@ class Simulation(LanePasses):
         self.nw = self.n - self.nf
         # cells of 2h (3-cell stencil) in 2D; cells of h (5-cell stencil) in 3D, where scanning 125 h^3
         # instead of 216 h^3 wins (measured at 50k fluid: 0.42 vs 0.33 M particle-steps/s; and 106 vs 118 ms a
-        # step against cells of 2h split 4 times along x, docs/results/performance.md "3D and the lanes")
-        grid_reach = (2 if d == 3 else 1) if grid_reach is None else grid_reach
+        # step against cells of 2h split 4 times along x, docs/results/performance.md "3D and the lanes"),
+        # unless the walls outnumber the fluid: there the walls' pass (a wall particle's few fluid neighbours in
+        # many short stencil rows) weighs more, and cells of 2h split 4 along x (9 rows, not 25) take the
+        # dambreak3d step 1.2 x faster ("The walls' pass in 3D")
+        if grid_reach is None:
+            grid_reach = 2 if d == 3 and self.nw <= self.nf else 1
         grid_args = (d, self.box_lo, self.box_hi, self.periodic, self.h)
         # the fields, those of a collected Simulation of the same layout where there is one (backend.Fields)
         self.fields = F = backend.Fields(self, "simulation")

@@ -251,7 +251,12 @@ def test_lanes_in_2d_on_the_cpu_from_lanes_min_fluid_on():
     small = Simulation(scene.dam_break(0.0146))  # 200 fluid particles
     assert small.lanes_capable and not small.lanes and small.pair_passes == "particles"
     assert Simulation(periodic_shear()).lanes_capable
-    assert not Simulation(scene.dam_break(0.02, dim=3)).lanes_capable  # 3D: cells of h, passes over particles
+    # 3D: cells of h, passes over particles; cells of 2h, still passes over particles, where the walls outnumber
+    # the fluid (the tall dam-break tank)
+    low = scene.dam_break(0.0146, dim=3, width_particles=8, across="periodic", column_width=0.3, tank_height=0.35)
+    assert low.n_fluid > len(low.x) - low.n_fluid and not Simulation(low).lanes_capable
+    tall = Simulation(scene.dam_break(0.02, dim=3))
+    assert tall.nw > tall.nf and tall.lanes_capable and not tall.lanes and tall.pair_passes == "particles"
     in_3d = Simulation(scene.dam_break(0.0146, dim=3, width_particles=8, across="periodic"), grid_reach=1)
     assert in_3d.nf >= LANES_MIN_FLUID and in_3d.lanes_capable and in_3d.pair_passes == "particles"
     for dx in (0.0073, 0.00365):  # 800 and 3,200 (the default dam break) fluid particles
