@@ -262,7 +262,6 @@ class Simulation(LanePasses):
         # one 0-D field per reduction: Taichi keeps an atomic on a 0-D field in thread-local storage, while
         # atomics on slots of one vector field contend across threads
         self.red = {k: F.scalar(real, ()) for k in range(N_STATS)}
-        self.wall_wet = F.scalar(ti.i32, self.wgrid.n_cells)  # 1 where a wall cell had fluid near last prepass
         self.wall_cells = F.scalar(ti.i32, max(self.nw, 1))  # the non-empty wall cells (built once), by layer
         self.n_wall_cells = 0
         # the walls' pass visits the layers of wall cells near the fluid only (_wall_cell_range): layers along the
@@ -278,14 +277,15 @@ class Simulation(LanePasses):
         # computed and has stayed so: wall_clear, its distance to the nearest fluid then less 2h (<= 0: not
         # dry), less the fluid's largest displacement in each step since, stays > 0. Such a particle's state is
         # what computing it would give (p, rho, the ghost velocity stay; DBC: rho_w >= rho0). wall_wet_pass: the
-        # pass that last found the cell wet (wall_clear holds only where that was the pass before). In 3D only,
+        # pass that last found the cell wet (wall_clear holds only where that was the pass before; an Adami wall
+        # that was wet then is written dry when it dries). In 3D only,
         # where the walls' pass is some 40 % of a step and a quarter of a wet cell's particles are dry (the third
         # wall layer, the cells at the fluid's edges); in 2D it is a few %, and the skip costs the update a
         # reduction a particle (DISP2_MAX).
         self.wall_skip = d == 3 and self.nw > 0
         # compile-time: _write_next measures the displacement, the walls' pass the clearances (wall_skip itself
         # may be turned off later: every particle of a wet cell is then computed, by the same code)
-        self._measure_disp = self._wall_skip_code = self.wall_skip
+        self._wall_skip_code = self.wall_skip
         self.wall_clear = F.scalar(real, max(self.nw, 1))
         self.wall_wet_pass = F.scalar(ti.i32, self.wgrid.n_cells)
         self._wall_pass = 0
@@ -453,7 +453,7 @@ class Simulation(LanePasses):
             self.wall_cells.from_numpy(np.pad(cells.astype(np.int32), (0, self.wall_cells.shape[0] - len(cells))))
             self.wall_layer_start.from_numpy(start)
             self.n_wall_cells = len(cells)
-        self._init_walls()
+        self._init_walls(self._wall_pass)
         self._walls_full = True
         if p_walls is not None and self.nw:
             self._set_wall_pressure(np.ascontiguousarray(np.asarray(p_walls), dtype=np_real))
@@ -481,13 +481,14 @@ class Simulation(LanePasses):
             self._pair_factors(a, self.inv_rho[a])
 
     @ti.kernel
-    def _init_walls(self):
-        """Walls carry no eddy viscosity or SPS stress; every wall cell starts as wet once (full first prepass)."""
+    def _init_walls(self, last_pass: ti.i32):
+        """Walls carry no eddy viscosity or SPS stress; every wall cell counts as wet at the last pass, so that
+        the first pass (full) computes them all."""
         for a in range(self.nf, self.n):
             self.nu_t[a] = 0.0
             self.tau_r2[a] = ti.Matrix.zero(float, self.dim, self.dim)
         for c in range(self.wgrid.n_cells):
-            self.wall_wet[c] = 1
+            self.wall_wet_pass[c] = last_pass
 
     def _sort(self, after_load: bool = False):
         """Fluid particles into cell order. after_load: the *_n buffers come from a load, so their bounding
@@ -651,7 +652,7 @@ class Simulation(LanePasses):
         # alone; a dry dbc wall keeps its density
         recompute = wet == 1
         if ti.static(mode == ADAMI):
-            recompute = recompute or self.wall_wet[c] == 1
+            recompute = recompute or self.wall_wet_pass[c] == pass_no - 1  # wet at the last pass: write it dry
         # the clearances of this cell's particles are current where the pass before found the cell wet too
         clear_ok = skip != 0 and wet == 1 and self.wall_wet_pass[c] == pass_no - 1
         if wet == 1:
@@ -716,7 +717,6 @@ class Simulation(LanePasses):
                 self._pair_factors(a, 1.0 / rho_w)
                 if ti.static(self._wall_skip_code):
                     self.wall_clear[a - self.nf] = self._wall_clearance(xa, wet == 1 and sW == 0.0)
-        self.wall_wet[c] = wet
 
     @ti.func
     def _wall_clearance(self, xa, dry):
@@ -1046,7 +1046,7 @@ class Simulation(LanePasses):
             ti.atomic_max(self.red[RHO_COMP][None], rho1 / self.rho0 - 1.0)
             self.red[CHECKSUM][None] += x1.sum() + va1.sum() + rho1 / self.rho0
             self._grow_box(x1)
-            if ti.static(self._measure_disp):  # for the walls' pass (wall_skip)
+            if ti.static(self._wall_skip_code):  # for the walls' pass (wall_skip)
                 ti.atomic_max(self.red[DISP2_MAX][None], self.fgrid.min_image(x1 - self.x[a]).norm_sqr())
             depth = self._wall_depth(x1)
             if depth > 0.0:
