@@ -58,5 +58,5 @@ def booked_work(weight: float, leapfrog: bool, p: float, r: float, q: float) -> 
 
 
 # wall models (schema.WALL_MODELS) as compile-time codes: their index there
-DBC, ADAMI = WALL_MODELS.index("dbc"), WALL_MODELS.index("adami")
+DBC, ADAMI, MDBC = WALL_MODELS.index("dbc"), WALL_MODELS.index("adami"), WALL_MODELS.index("mdbc")
 WALL_CODE = {name: k for k, name in enumerate(WALL_MODELS)}

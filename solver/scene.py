@@ -57,6 +57,10 @@ class Scene:
     # None, or the axis that the WALL_SLIP particles' plane wall is normal to: a smooth wall, whose pressure and
     # continuity terms take grad W's normal part only (terms.smooth_wall_gradient; physics.md 3.6)
     slip_plane_axis: int | None = None
+    # None, or the box (lo, hi) that the walls' faces bound, +-inf where it is open: the fluid's side of every wall.
+    # The mDBC walls mirror each wall particle through its nearest point on it (physics.md 3.6), and a probe
+    # within dx/2 of one of its faces reads the load on that wall (solver/probes.py)
+    interior: tuple | None = None
 
     @property
     def n(self) -> int:
@@ -98,6 +102,8 @@ class Scene:
             raise ConfigError("scene.walls", self.walls, f"one of {', '.join(WALL_MODELS)}")
         if self.slip_plane_axis is not None and self.slip_plane_axis not in range(d):
             raise ConfigError("scene.slip_plane_axis", self.slip_plane_axis, f"None or an axis 0 .. {d - 1}")
+        if self.interior is not None and (len(self.interior) != 2 or any(len(b) != d for b in self.interior)):
+            raise ConfigError("scene.interior", self.interior, f"None or a (lo, hi) pair of {d} entries each")
         if not set(np.unique(self.kind)) <= {FLUID, WALL, WALL_SLIP}:
             raise ConfigError("scene.kind", sorted(set(np.unique(self.kind))), "0 fluid, 1 wall, 2 slip wall")
         for key, tup in (("scene.box_lo", self.box_lo), ("scene.box_hi", self.box_hi),
@@ -156,6 +162,21 @@ def _tank_solids(dim, pad, length, height, width, across):
         out += [((-pad, -pad, -pad), (length + pad, height, 0.0)),
                 ((-pad, -pad, width), (length + pad, height, width + pad))]
     return tuple(out)
+
+
+def _far_face(length, dx):
+    """x of the far wall's face: the wall lattice of _box_tank starts at the first lattice column past length,
+    so the face lies at round(length / dx) dx, within dx/2 of length."""
+    return float(round(length / dx)) * dx
+
+
+def _tank_interior(dim, face, width, across):
+    """Scene.interior of a tank: x in [0, face], y >= 0, in 3D z in [0, width] between side walls."""
+    inf = math.inf
+    if dim == 2:
+        return ((0.0, 0.0), (face, inf))
+    z0, z1 = (0.0, width) if across == "walls" else (-inf, inf)
+    return ((0.0, 0.0, z0), (face, inf, z1))
 
 
 # the 3D tanks' free-slip side walls (WALL_SLIP, _box_tank) are smooth planes normal to z for pressure and
@@ -225,6 +246,7 @@ def dam_break(dx: float = 0.004, h_factor: float = 1.3, dim: int = 2, column_wid
     rho = np.full(len(x), rho0)
     rho[: len(fluid)] = hydrostatic_density(fluid[:, 1], H0, rho0, c0, g)
     pad = nl * dx
+    face = _far_face(tank_length, dx)
     lo = [-pad - dx, -pad - dx]
     hi = [tank_length + pad + dx, tank_height + H0]  # headroom above the walls for splashes
     per = [False, False]
@@ -242,10 +264,11 @@ def dam_break(dx: float = 0.004, h_factor: float = 1.3, dim: int = 2, column_wid
     return Scene(name="dambreak" if dim == 2 else "dambreak3d", dim=dim, dx=dx, h=h, x=x,
                  v=np.zeros_like(x), rho=rho, kind=kind, box_lo=tuple(lo), box_hi=tuple(hi),
                  periodic=tuple(per), body_force=tuple(body), c0=c0, rho0=rho0, nu=nu, walls=walls,
-                 solids=_tank_solids(dim, pad, tank_length, tank_height, width, across),
+                 solids=_tank_solids(dim, pad, face, tank_height, width, across),
                  slip_plane_axis=SIDE_WALL_AXIS if dim == 3 and across == "walls" else None,
+                 interior=_tank_interior(dim, face, width, across),
                  info={"case": "dambreak", "column_width": ncol[0] * dx, "column_height": H0,
-                       "tank_length": tank_length, "tank_height": tank_height, "wall_top": tank_height, "g": g})
+                       "tank_length": tank_length, "far_face": face, "tank_height": tank_height, "wall_top": tank_height, "g": g})
 
 
 def tank_at_rest(dx: float = 0.004, h_factor: float = 1.3, dim: int = 2, depth: float = 0.292,
@@ -267,6 +290,7 @@ def tank_at_rest(dx: float = 0.004, h_factor: float = 1.3, dim: int = 2, depth: 
     rho = np.full(len(x), rho0)
     rho[: len(fluid)] = hydrostatic_density(fluid[:, 1], depth, rho0, c0, g)
     pad = nl * dx
+    face = _far_face(length, dx)
     lo, hi = [-pad - dx, -pad - dx], [length + pad + dx, height + depth]
     body = [0.0, -g]
     if dim == 3:
@@ -276,9 +300,10 @@ def tank_at_rest(dx: float = 0.004, h_factor: float = 1.3, dim: int = 2, depth: 
     return Scene(name="tank_at_rest", dim=dim, dx=dx, h=h, x=x, v=np.zeros_like(x), rho=rho,
                  kind=kind, box_lo=tuple(lo), box_hi=tuple(hi), periodic=(False,) * dim,
                  body_force=tuple(body), c0=c0, rho0=rho0, nu=nu, walls=walls,
-                 solids=_tank_solids(dim, pad, length, height, width, "walls"),
+                 solids=_tank_solids(dim, pad, face, height, width, "walls"),
                  slip_plane_axis=SIDE_WALL_AXIS if dim == 3 else None,
-                 info={"case": "tank_at_rest", "depth": depth, "tank_length": length, "wall_top": height, "g": g})
+                 interior=_tank_interior(dim, face, width, "walls"),
+                 info={"case": "tank_at_rest", "depth": depth, "tank_length": length, "far_face": face, "wall_top": height, "g": g})
 
 
 def periodic_box(counts, dx: float = 0.01, h_factor: float = 1.3, velocity=None, c0: float = 10.0,
@@ -441,6 +466,8 @@ def open_channel(dx: float | None = None, h_factor: float = 1.3, dim: int = 3, d
     return Scene(name="open_channel", dim=dim, dx=dx, h=h, x=x, v=v, rho=rho, kind=kind, box_lo=tuple(lo),
                  box_hi=tuple(hi), periodic=tuple(per), body_force=tuple(body), c0=c0, rho0=rho0, nu=nu,
                  walls=walls, solids=(bed_solid,), slip_plane_axis=1 if bed == "log_law" else None,
+                 interior=((-math.inf, 0.0) + ((-math.inf,) if dim == 3 else ()),
+                           (math.inf,) * dim),
                  info={"case": "open_channel", "wall_top": 0.0, "depth": H, "length": L, "width": W if dim == 3 else None,
                        "bulk_velocity": float(bulk_velocity), "u_star": u_star, "slope": slope, "g": g,
                        "kappa": kappa, "log_b": log_b, "fluctuation": float(fluctuation), "seed": int(seed),
