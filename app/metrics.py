@@ -63,8 +63,9 @@ def front_x(x_fluid: np.ndarray, dx: float) -> float:
     return top + EDGE_OFFSET * dx
 
 
-def column_height(x_fluid: np.ndarray, dx: float, x_wall: float = 0.0, y_bed: float = 0.0) -> float:
-    """Water height at the wall [m] = max connected y_centre + dx/2 in the strip x < x_wall + 2 dx.
+def column_height(x_fluid: np.ndarray, dx: float, x_wall: float = 0.0, y_bed: float = 0.0,
+                  strip: float = STRIP_FACTOR) -> float:
+    """Water height at the wall [m] = max connected y_centre + dx/2 in the strip x < x_wall + strip dx (2 dx).
 
     The y centres in the strip are walked upward from the bed y_bed; the first
     gap > GAP_FACTOR dx (the bed counts as the first point) ends the water, so
@@ -74,9 +75,66 @@ def column_height(x_fluid: np.ndarray, dx: float, x_wall: float = 0.0, y_bed: fl
     xs = np.asarray(x_fluid, dtype=float)
     if xs.shape[0] == 0:
         return float("nan")
-    ys = xs[xs[:, X_AXIS] < x_wall + STRIP_FACTOR * dx, Y_AXIS]
+    ys = xs[xs[:, X_AXIS] < x_wall + strip * dx, Y_AXIS]
     top = _connected_extent(ys, y_bed, GAP_FACTOR * dx)
     return 0.0 if top is None else top + EDGE_OFFSET * dx
+
+
+def runup_height(x_fluid: np.ndarray, dx: float, face: float, strip: float = STRIP_FACTOR) -> float:
+    """Run-up on a wall whose face is at x = face, the fluid on its low-x side [m]: column_height of the fluid
+    mirrored through the face (max connected y_centre + dx/2 in the strip x > face - strip dx, walked up from
+    the bed y = 0)."""
+    xs = np.array(x_fluid, dtype=float, copy=True)
+    if xs.shape[0] == 0:
+        return float("nan")
+    xs[:, X_AXIS] = face - xs[:, X_AXIS]
+    return column_height(xs, dx, strip=strip)
+
+
+# the wall gaps (wall_gaps): the fluid a layer looks at lies within GAP_REACH dx of the wall's face, and the 2h
+# next to the corners are left out
+GAP_REACH = 3.0
+GAP_CORNER = 2.0  # in h
+
+
+def _median_lowest(along: np.ndarray, across: np.ndarray, dx: float, lo: float, hi: float) -> float:
+    """Median over the dx-wide bins [k dx, (k + 1) dx) of `along` that lie inside [lo, hi] and hold a particle
+    with across < GAP_REACH dx, of that bin's smallest `across` / dx; nan without such a bin."""
+    near = across < GAP_REACH * dx
+    if not near.any():
+        return float("nan")
+    k = np.floor(along[near] / dx).astype(np.int64)
+    a = across[near]
+    inside = (k * dx >= lo - 1e-9 * dx) & ((k + 1) * dx <= hi + 1e-9 * dx)
+    if not inside.any():
+        return float("nan")
+    k, a = k[inside], a[inside]
+    order = np.lexsort((a, k))  # by bin, then by distance
+    k, a = k[order], a[order]
+    first = np.concatenate([[True], np.diff(k) > 0])
+    return float(np.median(a[first]) / dx)
+
+
+def wall_gaps(x_fluid: np.ndarray, dx: float, h: float, face: float, bed: float = 0.0) -> dict:
+    """How far the fluid keeps off the bed and off the far wall of a tank [0, face] x [bed, ...], in dx.
+
+    bed: the median, over the dx-wide columns [k dx, (k + 1) dx) within [2h, face - 2h] (GAP_CORNER h clear of
+    the side walls) that hold fluid within GAP_REACH dx of the bed, of the column's lowest (y - bed) / dx.
+    far: the median, over the dx-high rows [k dx, (k + 1) dx) within [bed + 2h, contact] that hold fluid within
+    GAP_REACH dx of the face, of the row's (face - largest x) / dx; contact is the water's contact height on
+    the far wall, the run-up walked up from the bed in the strip GAP_REACH dx wide (runup_height).
+    On a lattice at rest (the cell-centred scene.lattice) both are 0.5. nan where no column (row) qualifies;
+    contact_height [m] is returned too. x_fluid: (N, dim) fluid positions; y is axis 1."""
+    xs = np.asarray(x_fluid, dtype=float)
+    nan = float("nan")
+    if xs.shape[0] == 0:
+        return {"bed": nan, "far": nan, "contact_height": nan}
+    x, y = xs[:, X_AXIS], xs[:, Y_AXIS] - bed
+    corner = GAP_CORNER * h
+    gap_bed = _median_lowest(x, y, dx, corner, face - corner)
+    contact = runup_height(np.column_stack([x, y]), dx, face, strip=GAP_REACH)
+    gap_far = _median_lowest(y, face - x, dx, corner, contact) if contact > 0 else nan
+    return {"bed": gap_bed, "far": gap_far, "contact_height": float(contact)}
 
 
 def kinetic_energy(snap, mass: float) -> float:

@@ -120,3 +120,159 @@ def compare_height(t, height, a: float, g: float, tau_max: float = TAU_MAX) -> d
     te, he = load_height()
     keep = te <= tau_max
     return _compare(tau, H, te[keep], he[keep])
+
+
+# ---------------------------------------------------------------- Buchner (2002): the pressure on the far wall
+
+BUCHNER_CITATION = ("Buchner, B. (2002) Green Water on Ship-type Offshore Structures, PhD thesis, TU Delft: 2D dam "
+                    "break, H = 0.6 m, column 2H wide, tank 5.366H long, pressure sensor P1 on the far wall at "
+                    "y = 0.2 H (the geometry of Colagrossi & Landrini 2003, J. Comput. Phys. 191, 448-475); "
+                    "digitised by TrixiParticles.jl.")
+MARRONE_CITATION = ("Marrone, S., Antuono, M., Colagrossi, A., Colicchio, G., Le Touze, D. & Graziani, G. (2011) "
+                    "delta-SPH model for simulating violent impact flows. Comput. Methods Appl. Mech. Engrg. 200, "
+                    "1526-1542: P1 with delta-SPH at H/dx = 40, 80, 320; digitised by TrixiParticles.jl.")
+BUCHNER_FILE = "buchner_2002_p1.csv"
+MARRONE_FILE = "marrone_2011_delta_sph_p1.csv"
+MARRONE_COLUMNS = ("h40", "h80", "h320")  # H / dx of Marrone et al.'s curves
+P1_HEIGHT = 0.2  # the sensor's height on the far wall, in H
+P1_TANK_LENGTH = 5.366  # the tank's length, in H
+P1_COLUMN_WIDTH = 2.0  # the column's width, in H
+# the P1 metric (p1_summary), in t* = t sqrt(g/H): the moving mean's width and the windows
+P1_SMOOTH = 0.1
+P1_WINDOW = (2.0, 7.0)  # after the impact (t* ~ 2.4) to the end of the run
+P1_WINDOW_EARLY = (2.0, 5.5)  # before the plunging wave's second impact (t* ~ 5.8)
+P1_MEAN_WINDOW = (3.0, 5.0)  # the quasi-steady load between the two impacts
+P1_PEAK_WINDOW = (2.0, 3.5)  # the first impact's peak (the experiment's at t* = 2.77)
+P1_PEAK2_WINDOW = (5.5, 7.0)  # the second impact's peak (the experiment's at t* = 5.8)
+P1_PEAK_GRID = 0.001  # the smoothed signal's peak is searched on a grid of this step in t*
+
+
+def _load_table(name: str) -> tuple[list[str], np.ndarray]:
+    """The header and the numeric rows of a packaged CSV ('#' lines are comments)."""
+    text = resources.files("app").joinpath("data", name).read_text(encoding="utf-8")
+    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    header = [c.strip() for c in lines[0].split(",")]
+    rows = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]], dtype=float)
+    return header, rows
+
+
+def load_buchner_p1() -> tuple[np.ndarray, np.ndarray]:
+    """(t*, P1) of the experiment: t* = t sqrt(g/H), P1 = p / (rho g H) (Buchner 2002)."""
+    return _load(BUCHNER_FILE)
+
+
+def load_marrone_p1() -> dict:
+    """{'h40': (t*, P1), 'h80': ..., 'h320': ...}: Marrone et al. (2011)'s delta-SPH P1 at H/dx = 40, 80, 320."""
+    header, rows = _load_table(MARRONE_FILE)
+    return {c: (rows[:, 0].copy(), rows[:, header.index(c)].copy()) for c in MARRONE_COLUMNS}
+
+
+def to_p1_nondim(t, p, H: float, g: float, rho0: float) -> tuple[np.ndarray, np.ndarray]:
+    """(t*, P1) = (t sqrt(g/H), p / (rho0 g H))."""
+    t, p = np.asarray(t, dtype=float), np.asarray(p, dtype=float)
+    return t * np.sqrt(g / H), p / (rho0 * g * H)
+
+
+def _clean(ts, ys) -> tuple[np.ndarray, np.ndarray]:
+    """Finite samples sorted by time, one sample per time (the last of equal times)."""
+    ts, ys = np.asarray(ts, dtype=float).ravel(), np.asarray(ys, dtype=float).ravel()
+    ok = np.isfinite(ts) & np.isfinite(ys)
+    ts, ys = ts[ok], ys[ok]
+    order = np.argsort(ts, kind="stable")
+    ts, ys = ts[order], ys[order]
+    if ts.size > 1:
+        last = np.append(np.diff(ts) > 0, True)
+        ts, ys = ts[last], ys[last]
+    return ts, ys
+
+
+def _integral(ts, ys, q) -> np.ndarray:
+    """F(q) = integral from ts[0] to q of the piecewise-linear interpolant of (ts, ys), exact; q clipped to the
+    range."""
+    q = np.clip(np.asarray(q, dtype=float), ts[0], ts[-1])
+    if ts.size == 1:
+        return np.zeros_like(q)
+    dt = np.diff(ts)
+    F = np.concatenate([[0.0], np.cumsum(0.5 * (ys[1:] + ys[:-1]) * dt)])
+    k = np.clip(np.searchsorted(ts, q, side="right") - 1, 0, ts.size - 2)
+    s = q - ts[k]
+    slope = (ys[k + 1] - ys[k]) / dt[k]
+    return F[k] + ys[k] * s + 0.5 * slope * s * s
+
+
+def moving_mean(ts, ys, q, width: float = P1_SMOOTH) -> np.ndarray:
+    """The centred moving mean of a signal at the times q: (1/w) times the integral of the signal's
+    piecewise-linear interpolant over [q - w/2, q + w/2], the window clipped to the signal's time range (the mean
+    over the part inside); nan at a q outside the range. For evenly spaced samples this is the boxcar mean of the
+    samples within w/2 (up to the half-weights of the two end samples), and it leaves a linear signal unchanged
+    where the whole window lies inside the range."""
+    ts, ys = _clean(ts, ys)
+    q = np.atleast_1d(np.asarray(q, dtype=float))
+    out = np.full(q.shape, np.nan)
+    if ts.size == 0:
+        return out
+    inside = (q >= ts[0] - RANGE_TOL) & (q <= ts[-1] + RANGE_TOL)
+    lo = np.clip(q[inside] - 0.5 * width, ts[0], ts[-1])
+    hi = np.clip(q[inside] + 0.5 * width, ts[0], ts[-1])
+    span = hi - lo
+    mean = np.interp(q[inside], ts, ys)  # a single sample (or zero width): the value itself
+    ok = span > 0
+    mean[ok] = (_integral(ts, ys, hi[ok]) - _integral(ts, ys, lo[ok])) / span[ok]
+    out[inside] = mean
+    return out
+
+
+def p1_rms(ts, ps, window=P1_WINDOW, reference=None, width: float = P1_SMOOTH) -> tuple[float, int]:
+    """(RMS, n): the RMS of moving_mean(signal, width)(t_i) - P1_i over the reference points (t_i, P1_i) with t_i
+    in the window (both ends included) and inside the signal's time range, and their number; (nan, 0) without
+    any. reference: (t*, P1) arrays, default the experiment (load_buchner_p1); ts, ps: the signal in t*, P1."""
+    te, pe = load_buchner_p1() if reference is None else (np.asarray(reference[0], float),
+                                                          np.asarray(reference[1], float))
+    ts, ps = _clean(ts, ps)
+    if ts.size == 0:
+        return float("nan"), 0
+    keep = (te >= window[0]) & (te <= window[1]) & (te >= ts[0] - RANGE_TOL) & (te <= ts[-1] + RANGE_TOL)
+    if not keep.any():
+        return float("nan"), 0
+    d = moving_mean(ts, ps, te[keep], width) - pe[keep]
+    return float(np.sqrt(np.mean(d * d))), int(np.count_nonzero(keep))
+
+
+def window_mean(ts, ys, window=P1_MEAN_WINDOW) -> float:
+    """The time mean of the signal's piecewise-linear interpolant over the window; nan unless the signal covers
+    the whole window."""
+    ts, ys = _clean(ts, ys)
+    lo, hi = window
+    if ts.size < 2 or ts[0] > lo + RANGE_TOL or ts[-1] < hi - RANGE_TOL:
+        return float("nan")
+    F = _integral(ts, ys, np.array([lo, hi]))
+    return float((F[1] - F[0]) / (hi - lo))
+
+
+def smoothed_peak(ts, ys, window=P1_PEAK_WINDOW, width: float = P1_SMOOTH) -> tuple[float, float]:
+    """(value, t*) of the largest moving_mean(signal, width) on a grid of step P1_PEAK_GRID over the window (the
+    part of it the signal covers); (nan, nan) where the signal does not reach the window."""
+    ts, ys = _clean(ts, ys)
+    if ts.size == 0:
+        return float("nan"), float("nan")
+    lo, hi = max(window[0], ts[0]), min(window[1], ts[-1])
+    if hi < lo:
+        return float("nan"), float("nan")
+    q = np.linspace(lo, hi, max(2, int(round((hi - lo) / P1_PEAK_GRID)) + 1))
+    m = moving_mean(ts, ys, q, width)
+    k = int(np.nanargmax(m))
+    return float(m[k]), float(q[k])
+
+
+def p1_summary(ts, ps) -> dict:
+    """The P1 numbers of one signal (t*, P1) against the experiment:
+    rms_P1 / n_P1 over P1_WINDOW and rms_P1_early / n_P1_early over P1_WINDOW_EARLY (p1_rms), mean_P1 over
+    P1_MEAN_WINDOW (window_mean of the raw signal), peak_P1 / t_peak over P1_PEAK_WINDOW and peak2_P1 / t_peak2
+    over P1_PEAK2_WINDOW (smoothed_peak)."""
+    rms, n = p1_rms(ts, ps, P1_WINDOW)
+    rms_e, n_e = p1_rms(ts, ps, P1_WINDOW_EARLY)
+    peak, t_peak = smoothed_peak(ts, ps, P1_PEAK_WINDOW)
+    peak2, t_peak2 = smoothed_peak(ts, ps, P1_PEAK2_WINDOW)
+    return {"rms_P1": rms, "n_P1": n, "rms_P1_early": rms_e, "n_P1_early": n_e,
+            "mean_P1": window_mean(ts, ps, P1_MEAN_WINDOW), "peak_P1": peak, "t_peak": t_peak,
+            "peak2_P1": peak2, "t_peak2": t_peak2}
