@@ -122,7 +122,8 @@ def wall_gaps(x_fluid: np.ndarray, dx: float, h: float, face: float, bed: float 
     the side walls) that hold fluid within GAP_REACH dx of the bed, of the column's lowest (y - bed) / dx.
     far: the median, over the dx-high rows [k dx, (k + 1) dx) within [bed + 2h, contact] that hold fluid within
     GAP_REACH dx of the face, of the row's (face - largest x) / dx; contact is the water's contact height on
-    the far wall, the run-up walked up from the bed in the strip GAP_REACH dx wide (runup_height).
+    the far wall: the y centres of the fluid within GAP_REACH dx of the face walked up from the bed, the first
+    step of more than GAP_REACH dx ending the water, plus dx/2 (runup_height's walk, in the gap's reach).
     On a lattice at rest (the cell-centred scene.lattice) both are 0.5. nan where no column (row) qualifies;
     contact_height [m] is returned too. x_fluid: (N, dim) fluid positions; y is axis 1."""
     xs = np.asarray(x_fluid, dtype=float)
@@ -132,7 +133,8 @@ def wall_gaps(x_fluid: np.ndarray, dx: float, h: float, face: float, bed: float 
     x, y = xs[:, X_AXIS], xs[:, Y_AXIS] - bed
     corner = GAP_CORNER * h
     gap_bed = _median_lowest(x, y, dx, corner, face - corner)
-    contact = runup_height(np.column_stack([x, y]), dx, face, strip=GAP_REACH)
+    top = _connected_extent(y[face - x < GAP_REACH * dx], 0.0, GAP_REACH * dx)
+    contact = 0.0 if top is None else top + EDGE_OFFSET * dx
     gap_far = _median_lowest(y, face - x, dx, corner, contact) if contact > 0 else nan
     return {"bed": gap_bed, "far": gap_far, "contact_height": float(contact)}
 

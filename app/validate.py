@@ -283,15 +283,17 @@ def run_validation(methods=DEFAULT_METHODS, dxs=DEFAULT_DXS, out_dir="validation
     return results
 
 
-def _runs(cfgs, t_end, sample_dt, jobs, guard, quiet):
+def _runs(cfgs, t_end, sample_dt, jobs, guard, quiet, child=None):
     """(index, run record with its panel image) of every configuration, as they finish: one after the other
     here (jobs = 1), or in `jobs` processes of their own, each with CPU count / jobs threads unless the
-    configuration sets run.threads."""
+    configuration sets run.threads. child(cfg, t_end, sample_dt, guard=None): the record of one run, a
+    module-level function (default _run_child: run_one and its panels)."""
+    child = _run_child if child is None else child
     if jobs == 1:
         for i, (m, dx, cfg) in enumerate(cfgs):
             if not quiet:
                 print(f"validate: [{i + 1}/{len(cfgs)}] {m} dx = {dx:g} m ...", file=sys.stderr, flush=True)
-            yield i, _finish(run_one(cfg, t_end, sample_dt, guard=guard), t_end)
+            yield i, child(cfg, t_end, sample_dt, guard=guard)
         return
     import concurrent.futures as cf
     import multiprocessing as mp
@@ -302,7 +304,7 @@ def _runs(cfgs, t_end, sample_dt, jobs, guard, quiet):
         for i, (m, dx, cfg) in enumerate(cfgs):
             if cfg["run"]["threads"] is None:
                 cfg = {**cfg, "run": {**cfg["run"], "threads": threads}}
-            futures[pool.submit(_run_child, cfg, t_end, sample_dt)] = i
+            futures[pool.submit(child, cfg, t_end, sample_dt)] = i
         if not quiet:
             print(f"validate: {len(cfgs)} runs in {jobs} processes", file=sys.stderr, flush=True)
         pending = set(futures)
@@ -321,9 +323,9 @@ def _runs(cfgs, t_end, sample_dt, jobs, guard, quiet):
             raise
 
 
-def _run_child(cfg, t_end, sample_dt):
-    """One run in a process of its own (validate --jobs): the record, with its panel image rendered here."""
-    return _finish(run_one(cfg, t_end, sample_dt), t_end)
+def _run_child(cfg, t_end, sample_dt, guard=None):
+    """One run (in a process of its own with validate --jobs): the record, with its panel image rendered here."""
+    return _finish(run_one(cfg, t_end, sample_dt, guard=guard), t_end)
 
 
 def _finish(rec: dict, t_end: float) -> dict:
@@ -575,15 +577,22 @@ def render_panels(rec: dict, t_end: float) -> np.ndarray:
 
 def build_parser() -> Parser:
     p = Parser(prog="sph-app validate", description="Dam-break validation against Martin & Moyce (1952): every "
-                "method x dx, surge front and column height RMS, plots and the paper's snapshot panels.")
-    p.add_argument("preset", help="a dam-break preset, e.g. dambreak")
-    p.add_argument("--methods", default=",".join(DEFAULT_METHODS),
-                   help="comma-separated entries METHOD[+KEY=VALUE...] (default sph,xsph,present), each with its "
+                "method x dx, surge front and column height RMS, plots and the paper's snapshot panels. With the "
+                "preset dambreak_pressure: the wall pressure P1 against Buchner (2002) and Marrone et al. (2011), "
+                "the run-up and the wall gaps after the impact.")
+    p.add_argument("preset", help="a dam-break preset, e.g. dambreak, or dambreak_pressure (the wall load)")
+    p.add_argument("--methods", default=None,
+                   help="comma-separated entries METHOD[+KEY=VALUE...] (default sph,xsph,present; dambreak_pressure: "
+                        "sph,sph+delta_sph=0.1,xsph,xsph+delta_sph=0.1,present,present+delta_sph=0), each with its "
                         "method's default viscosity, e.g. sph,sph+delta_sph=0.1,present+div_v_term=false")
     p.add_argument("--dx", type=str, action="append", metavar="M",
-                   help=f"particle spacing in m (repeatable; default {DEFAULT_DXS[0]})")
-    p.add_argument("--t-end", type=str, default="1.0", help="simulated time in s (default 1.0)")
-    p.add_argument("--sample-dt", type=str, default="0.005", help="sampling interval of the series in s (0.005)")
+                   help=f"particle spacing in m (repeatable; default {DEFAULT_DXS[0]}; dambreak_pressure: H/40 and "
+                        "H/80)")
+    p.add_argument("--t-end", type=str, default=None,
+                   help="simulated time in s (default 1.0; dambreak_pressure: t sqrt(g/H) = 7)")
+    p.add_argument("--sample-dt", type=str, default=None,
+                   help="sampling interval of the series in s (0.005; dambreak_pressure: 0.001, the P1 and run-up "
+                        "samples)")
     p.add_argument("--set", action="append", default=[], metavar="KEY.SUB=VALUE",
                    help="override a config key for every run, e.g. --set run.threads=2 (repeatable)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
@@ -602,12 +611,17 @@ def main_validate(argv=None) -> int:
 def _main(argv) -> int:
     from . import config
     from .driver import SignalGuard
+    from . import validate_pressure
     args = build_parser().parse_args(argv)
-    methods = _check_methods(args.methods)
+    pressure = validate_pressure.is_pressure_preset(args.preset)
+    methods = _check_methods(args.methods if args.methods is not None else
+                             ",".join(validate_pressure.DEFAULT_METHODS if pressure else DEFAULT_METHODS))
     dxs = _check_dxs([check_positive("--dx", d, "a particle spacing > 0 in metres") for d in (args.dx or [])]
-                     or DEFAULT_DXS)
-    t_end = check_positive("--t-end", args.t_end, "an end time > 0 in s")
-    sample_dt = check_positive("--sample-dt", args.sample_dt, "an interval > 0 in s")
+                     or DEFAULT_DXS) if args.dx or not pressure else None
+    t_end = check_positive("--t-end", args.t_end, "an end time > 0 in s") if args.t_end is not None else (
+        None if pressure else 1.0)
+    sample_dt = check_positive("--sample-dt", args.sample_dt if args.sample_dt is not None else (
+        validate_pressure.PROBE_DT if pressure else "0.005"), "an interval > 0 in s")
     overrides = [config.parse_override(s) for s in args.set]
     jobs = check_positive("--jobs", args.jobs, "a whole number of processes from 1 to the CPU count")
     if not float(jobs).is_integer() or jobs > cpu_count():
@@ -618,11 +632,11 @@ def _main(argv) -> int:
                               "each method runs with its default viscosity)")
         if parts[0] == "scene" and parts[1] == "dx":
             raise ConfigError("--set", "scene.dx", "not scene.dx (use --dx)")
+    run = validate_pressure.run_validation if pressure else run_validation
     with SignalGuard() as guard:
         try:
-            res = run_validation(methods, dxs, Path(args.out), t_end=t_end, sample_dt=sample_dt, quiet=args.quiet,
-                                 preset=args.preset, overrides=overrides, overwrite=args.overwrite, guard=guard,
-                                 jobs=int(jobs))
+            res = run(methods, dxs, Path(args.out), t_end=t_end, sample_dt=sample_dt, quiet=args.quiet,
+                      preset=args.preset, overrides=overrides, overwrite=args.overwrite, guard=guard, jobs=int(jobs))
         except exits.Interrupted as e:
             exits.say("sph-app validate", f"interrupted ({e.name}); the runs finished so far are in {args.out}/")
             return e.code

@@ -148,3 +148,109 @@ def test_wall_gaps_leave_out_the_corners_the_spray_and_dry_columns():
     far_off = lattice(20, 20)  # water that does not reach the far wall
     g = wall_gaps(far_off, DX, H_SM, face=0.5)
     assert g["bed"] == pytest.approx(0.5) and math.isnan(g["far"])
+
+
+# ---------------------------------------------------------------- the preset and `validate dambreak_pressure`
+
+class _StandInProbes:
+    """solver.probes.Probes' interface (Probes(sim, specs), .columns, .sample() in SI units) for as long as
+    solver/probes.py is not there: a pressure probe is the Shepard mean of the fluid pressure within 2h, clipped
+    at 0."""
+
+    def __init__(self, sim, specs):
+        self.sim, self.specs = sim, list(specs)
+        self.columns = [s["name"] for s in self.specs]
+
+    def sample(self):
+        from solver.kernel import w_np
+        snap = self.sim.snapshot()
+        fluid = snap.kind == 0
+        x, p = snap.x[fluid], snap.p[fluid]
+        out = []
+        for s in self.specs:
+            r = np.linalg.norm(x - np.asarray(s["at"], float), axis=1)
+            w = w_np(r, self.sim.scene.h, self.sim.scene.dim)
+            out.append(max(float(np.sum(w * p) / np.sum(w)), 0.0) if np.sum(w) > 0 else 0.0)
+        return np.array(out)
+
+
+@pytest.fixture
+def probes_module(monkeypatch):
+    """solver.probes, or the stand-in where it does not exist yet."""
+    import importlib
+    import sys
+    import types
+    try:
+        return importlib.import_module("solver.probes")
+    except ModuleNotFoundError:
+        mod = types.ModuleType("solver.probes")
+        mod.Probes = _StandInProbes
+        monkeypatch.setitem(sys.modules, "solver.probes", mod)
+        return mod
+
+
+def test_the_preset_is_the_buchner_tank():
+    from app import config
+    cfg = config.resolve("dambreak_pressure")
+    s = cfg["scene"]
+    H = s["column_height"]
+    assert H == 0.6 and s["column_width"] == pytest.approx(2 * H) and s["tank_length"] == pytest.approx(5.366 * H)
+    assert cfg["time"]["t_end"] == pytest.approx(7 * math.sqrt(H / cfg["physics"]["g"]), abs=1e-4)
+    assert s["dx"] == pytest.approx(H / 40) and cfg["physics"]["method"] == "present"
+    for dx in (H / 40, H / 80, 0.06):
+        sc = config.build_scene(config.resolve("dambreak_pressure", overrides=[(["scene", "dx"], dx)]))
+        assert abs(sc.info["far_face"] - 5.366 * H) <= dx / 2 + 1e-12
+        assert sc.info["far_face"] == sc.interior[1][0]  # the probes' wall faces
+    assert "dambreak_pressure" in config.preset_names()
+
+
+
+def test_a_short_validation_writes_the_table_and_the_plots(tmp_path, probes_module):
+    """H/10 (dx = 0.06 m, 200 fluid), sph, to t = 0.6 s (t* = 2.43): just past the first impact."""
+    import csv
+
+    from app.validate import main_validate
+    from app.validate_pressure import CSV_COLUMNS
+    out = tmp_path / "vp"
+    assert main_validate(["dambreak_pressure", "--methods", "sph", "--dx", "0.06", "--t-end", "0.6", "--out",
+                          str(out), "--quiet"]) == 0
+    for name in ("report.md", "validation.csv", "validation.json", "p1.png", "gaps.png", "runup.png", "energy.png"):
+        assert (out / name).is_file() and (out / name).stat().st_size > 500, name
+    with open(out / "validation.csv", newline="") as f:
+        reader = csv.DictReader(f)
+        rows = list(reader)
+    assert reader.fieldnames == CSV_COLUMNS
+    assert [r["label"] for r in rows] == ["sph", "Buchner 2002 (experiment)", "Marrone et al. 2011, H/40",
+                                          "Marrone et al. 2011, H/80", "Marrone et al. 2011, H/320"]
+    run = rows[0]
+    assert run["status"] == "completed" and float(run["H_over_dx"]) == pytest.approx(10)
+    assert float(run["t_star_reached"]) == pytest.approx(0.6 * math.sqrt(9.81 / 0.6), rel=1e-6)
+    te, _ = load_buchner_p1()
+    assert int(run["n_P1"]) == np.count_nonzero((te >= 2) & (te <= float(run["t_star_reached"]))) == 7
+    assert run["mean_P1"] == ""  # the run does not reach t* = 3
+    assert int(run["n_lost"]) == 0
+    import json
+    res = json.loads((out / "validation.json").read_text())
+    r = res["runs"][0]
+    assert len(r["series"]["t_star"]) == 601 and len(r["gaps"]["t_star"]) == 13  # every 1 ms, every 50 ms
+    assert r["probe"]["at"] == [pytest.approx(3.24), pytest.approx(0.12)]  # the face at round(L / dx) dx, 0.2 H
+    text = (out / "report.md").read_text()
+    assert "| sph | 10 | dbc | completed |" in text and "Marrone et al. 2011, H/320" in text
+
+
+def test_bad_input_to_the_pressure_validation_is_one_line_and_exit_2(tmp_path, capsys):
+    from app.validate import main_validate
+    out = str(tmp_path / "vp")
+    for argv, needles in [(["--methods", "sph,sphx"], ("--methods", "sphx")),
+                          (["--methods", "present+walls=adami"], ("--methods", "present+walls=adami")),
+                          (["--dx", "0.5"], ("scene.dx", "0.5")),
+                          (["--set", "scene.walls=glass"], ("scene.walls", "glass")),
+                          (["--t-end", "-1"], ("--t-end", "-1")),
+                          (["--sample-dt", "2", "--t-end", "1"], ("--sample-dt", "2"))]:
+        assert main_validate(["dambreak_pressure", *argv, "--out", out]) == 2, argv
+        err = capsys.readouterr().err
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert len(lines) == 1 and "Traceback" not in err, err
+        for n in needles:
+            assert n in lines[0], (n, lines[0])
+    assert not (tmp_path / "vp").exists()
