@@ -215,6 +215,7 @@ def run_validation(methods=DEFAULT_METHODS, dxs=None, out_dir="validation", t_en
     if base["scene"]["case"] != "dambreak":
         raise ConfigError("preset", preset, "a dam-break preset (scene.case = dambreak), e.g. dambreak_pressure")
     dxs = _check_dxs(default_dxs(base) if dxs is None else dxs)
+    given_t_end = t_end is not None
     t_end = default_t_end(base) if t_end is None else t_end
     check_positive("--t-end", t_end)
     check_positive("--sample-dt", sample_dt)
@@ -235,7 +236,8 @@ def run_validation(methods=DEFAULT_METHODS, dxs=None, out_dir="validation", t_en
                "runs": []}
     results["machine"], results["date"] = machine(), time.strftime("%Y-%m-%d")
     results["command"] = "sph-app validate " + " ".join(
-        [preset] + [f"--dx {d:g}" for d in dxs] + [f"--t-end {t_end:g}", f"--methods {','.join(methods)}"]
+        [preset] + [f"--dx {d:g}" for d in dxs] + ([f"--t-end {t_end:g}"] if given_t_end else [])
+        + ([f"--sample-dt {sample_dt:g}"] if sample_dt != PROBE_DT else []) + [f"--methods {','.join(methods)}"]
         + [f"--set {_ov_text(o)}" for o in overrides] + [f"--out {out_dir}"])
     with folder.locked():
         folder.require_empty(overwrite, "--overwrite replaces a validation")

@@ -236,6 +236,7 @@ def test_a_short_validation_writes_the_table_and_the_plots(tmp_path, probes_modu
     assert r["probe"]["at"] == [pytest.approx(3.24), pytest.approx(0.12)]  # the face at round(L / dx) dx, 0.2 H
     text = (out / "report.md").read_text()
     assert "| sph | 10 | dbc | completed |" in text and "Marrone et al. 2011, H/320" in text
+    assert "`sph-app validate dambreak_pressure --dx 0.06 --t-end 0.6 --methods sph --out" in text
 
 
 def test_bad_input_to_the_pressure_validation_is_one_line_and_exit_2(tmp_path, capsys):
