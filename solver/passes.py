@@ -58,5 +58,7 @@ def booked_work(weight: float, leapfrog: bool, p: float, r: float, q: float) -> 
 
 
 # wall models (schema.WALL_MODELS) as compile-time codes: their index there
-DBC, ADAMI, MDBC = WALL_MODELS.index("dbc"), WALL_MODELS.index("adami"), WALL_MODELS.index("mdbc")
+DBC, ADAMI, SUMMATION = (WALL_MODELS.index(m) for m in ("dbc", "adami", "summation"))
+# the models whose walls store energy in their own density (physics.md 3.4.2: walls_stored)
+STORING = (DBC, SUMMATION)
 WALL_CODE = {name: k for k, name in enumerate(WALL_MODELS)}

@@ -13,7 +13,8 @@ import numpy as np
 
 from .errors import ConfigError
 # wall models (physics.md 3.6): dynamic boundary particles (Crespo et al. 2007), whose density follows the
-# continuity equation, and Adami et al. (2012), whose pressure is extrapolated from the fluid's
+# continuity equation, Adami et al. (2012), whose pressure is extrapolated from the fluid's, and summation walls,
+# whose density is the kernel sum over their fluid and wall neighbours
 from .schema import BEDS, WALL_MODELS  # noqa: F401  (one list each: solver/schema.py)
 
 FLUID, WALL, WALL_SLIP = 0, 1, 2
@@ -58,8 +59,7 @@ class Scene:
     # continuity terms take grad W's normal part only (terms.smooth_wall_gradient; physics.md 3.6)
     slip_plane_axis: int | None = None
     # None, or the box (lo, hi) that the walls' faces bound, +-inf where it is open: the fluid's side of every wall.
-    # The mDBC walls mirror each wall particle through its nearest point on it (physics.md 3.6), and a probe
-    # within dx/2 of one of its faces reads the load on that wall (solver/probes.py)
+    # A pressure probe within dx/2 of one of its faces reads the load on that wall (solver/probes.py)
     interior: tuple | None = None
 
     @property

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 METHODS = ("sph", "xsph", "present")
 INTEGRATORS = ("verlet", "symplectic")  # physics.md 3.7
-WALL_MODELS = ("dbc", "adami", "mdbc")  # physics.md 3.6
+WALL_MODELS = ("dbc", "adami", "summation")  # physics.md 3.6
 BEDS = ("no_slip", "log_law")  # an open channel's bed (physics.md 3.6, 5.3; solver/wall_function.py)
 CASES = ("dambreak", "tank_at_rest", "open_channel")
 ARCHS = ("cpu", "cuda", "vulkan", "metal", "auto")
@@ -77,7 +77,7 @@ KEYS = (
     Key("scene", "width_particles", int, 4, "an integer >= 1", lambda v: v >= 1, "",
         "particles across the tank (3D dam break and tank only)", "5.2"),
     Key("scene", "walls", str, "dbc", f"one of {', '.join(WALL_MODELS)}", _choice(*WALL_MODELS), "",
-        "the wall model: dynamic boundary particles (dbc), the Adami extrapolation (adami), or modified dynamic boundary particles (mdbc, English et al. 2022)", "3.6"),
+        "the wall model: dynamic boundary particles (dbc), the Adami extrapolation (adami), or walls of summation density (summation)", "3.6"),
     Key("scene", "column_width", float, 0.146, "a width > 0 in metres", _pos, "m", "the column's width a", "5.2",
         cases=DB),
     Key("scene", "column_height", float, 0.292, "a height > 0 in metres", _pos, "m", "the column's height 2a",
@@ -155,6 +155,9 @@ KEYS = (
         "simulated time between frames (0.02: the paper's instants 0.1, 0.2 ... are frames 5, 10 ...)"),
     Key("time", "snapshot_interval", float, 0.1, "an interval > 0 in s", _pos, "s",
         "simulated time between snapshots (a resume starts from the last)"),
+    Key("time", "probe_interval", float, 1e-3, "an interval > 0 in s", _pos, "s",
+        "simulated time between probe samples (probes.csv): the probes are read after the first step that reaches "
+        "each multiple of it"),
     # ------------------------------------------------------------ render
     Key("render", "width", int, 1280, "an image width from 64 to 8192 px", lambda v: 64 <= v <= 8192, "px",
         "frame width"),

@@ -54,7 +54,7 @@ from .grid import NeighbourGrid
 from .integrator import DT_COLLAPSE, RHO_ERROR_LIMIT, VERLET_EULER_EVERY, adaptive_dt
 from .lanes import LANES, LanePasses
 from .params import Params
-from .passes import (A_MAX, ADAMI, CHECKSUM, booked_work, DBC, DE_STORED, DE_STORED_XSPH, FORCE_SLOTS, N_IN_WALL, NEXT_SLOTS, RHO_COMP, N_OUT, N_STATS, NU_MAX, ONE_PASS,
+from .passes import (A_MAX, ADAMI, STORING, SUMMATION, CHECKSUM, booked_work, DBC, DE_STORED, DE_STORED_XSPH, FORCE_SLOTS, N_IN_WALL, NEXT_SLOTS, RHO_COMP, N_OUT, N_STATS, NU_MAX, ONE_PASS,
                      P_DELTA, P_DIVV, P_KGC, P_VISC, P_WALL, P_WALL_IE, P_XSPH, Q_DIVV, Q_KGC, Q_VISC, Q_WALL, R_DIVV, R_KGC,
                      R_VISC, R_WALL,
                      RHO_ERR, RHO_WALL_ERR, DISP2_MAX, N_WALLS_DONE,
@@ -287,6 +287,8 @@ class Simulation(LanePasses):
         # may be turned off later: every particle of a wet cell is then computed, by the same code)
         self._wall_skip_code = self.wall_skip
         self.wall_clear = F.scalar(real, max(self.nw, 1))
+        # summation walls: each wall particle's kernel sum over the walls, sum_w' m W_ww' (self included), fixed
+        self.wall_sum = F.scalar(real, max(self.nw, 1))
         self.wall_wet_pass = F.scalar(ti.i32, self.wgrid.n_cells)
         self._wall_pass = 0
         self._wall_mode_last = -1  # the wall model of the last walls' pass
@@ -453,6 +455,7 @@ class Simulation(LanePasses):
             self.wall_cells.from_numpy(np.pad(cells.astype(np.int32), (0, self.wall_cells.shape[0] - len(cells))))
             self.wall_layer_start.from_numpy(start)
             self.n_wall_cells = len(cells)
+            self._wall_self_sums()
         self._init_walls(self._wall_pass)
         self._walls_full = True
         if p_walls is not None and self.nw:
@@ -479,6 +482,20 @@ class Simulation(LanePasses):
             a = self.nf + k
             self.p[a] = p[k]
             self._pair_factors(a, self.inv_rho[a])
+
+    @ti.kernel
+    def _wall_self_sums(self):
+        """wall_sum: sum_w' m W_ww' over the wall particles w' within 2h of each wall particle w, w itself
+        included (summation walls, physics.md 3.6; the walls are fixed, so it is computed once)."""
+        for a in range(self.nf, self.n):
+            s = 0.0
+            c = self.wgrid.cell_coord(self.x[a])
+            for k in range(self.wgrid.n_segments):
+                b0, b1 = self.wgrid.segment(c, k)
+                for b in range(b0, b1):
+                    r = self.wgrid.min_image(self.x[a] - self.x[b]).norm()
+                    s += K.w(r * ti.static(1.0 / self.h), self.w_norm)
+            self.wall_sum[a - self.nf] = ti.static(self.mass) * s
 
     @ti.kernel
     def _init_walls(self, last_pass: ti.i32):
@@ -648,10 +665,10 @@ class Simulation(LanePasses):
             fc = wc
             fc[0] = wc[0] * ti.static(self.fgrid.x_split)
             wet = 1 if self.fgrid.has_particles_near(fc, ti.static(self.fgrid.x_split - 1)) else 0
-        # most walls of a tall tank stay dry: Adami walls are written when they dry out (p = 0), then left
-        # alone; a dry dbc wall keeps its density
+        # most walls of a tall tank stay dry: Adami and summation walls are written when they dry out (Adami: p = 0;
+        # summation: the walls' own sum), then left alone; a dry dbc wall keeps its density
         recompute = wet == 1
-        if ti.static(mode == ADAMI):
+        if ti.static(mode == ADAMI or mode == SUMMATION):
             recompute = recompute or self.wall_wet_pass[c] == pass_no - 1  # wet at the last pass: write it dry
         # the clearances of this cell's particles are current where the pass before found the cell wet too
         clear_ok = skip != 0 and wet == 1 and self.wall_wet_pass[c] == pass_no - 1
@@ -663,7 +680,7 @@ class Simulation(LanePasses):
                 if clear_ok and self.wall_clear[a - self.nf] > disp:  # dry when last computed, and since
                     self.wall_clear[a - self.nf] -= disp
                     if ti.static(mode != ADAMI):  # as computing it would: its (unchanged) density in the maximum
-                        ti.atomic_max(self.red[RHO_WALL_ERR][None], ti.abs(self.rho[a] / self.rho0 - 1.0))
+                        ti.atomic_max(self.red[RHO_WALL_ERR][None], self.rho[a] / self.rho0 - 1.0)
                     continue
                 self.red[N_WALLS_DONE][None] += 1.0
                 xa, va = self.x[a], self.v[a]
@@ -700,18 +717,21 @@ class Simulation(LanePasses):
                     rho_w = eos.density(p_w, self.rho0, self.B)
                     self.p[a] = p_w
                 else:
-                    rho_w = walls.dbc_density(rho_w, D + D_xs, dt_wall, self.rho0)
+                    if ti.static(mode == SUMMATION):  # the kernel sum over fluid and walls (3.6)
+                        rho_w = walls.summation_density(m_b * sW, self.wall_sum[a - self.nf])
+                    else:
+                        rho_w = walls.dbc_density(rho_w, D + D_xs, dt_wall, self.rho0)
                     # the change of the energy stored in the wall's own density, m [e(rho_new) - e(rho_old)] (3.4.2);
                     # the XSPH displacement's share of it is XSPH's work
-                    de = terms.internal_energy_change(m_b, self._p_over_rho2, self.rho[a], rho_w)
+                    de = terms.internal_energy_change(m_b, self._wall_p_over_rho2, self.rho[a], rho_w)
                     share = 0.0
                     if ti.static(with_xs):
                         if D + D_xs != 0.0:
                             share = D_xs / (D + D_xs)
                     self.red[DE_STORED][None] += (1.0 - share) * de
                     self.red[DE_STORED_XSPH][None] += share * de
-                    self.p[a] = eos.pressure(rho_w, self.rho0, self.B)
-                    ti.atomic_max(self.red[RHO_WALL_ERR][None], ti.abs(rho_w / self.rho0 - 1.0))
+                    self.p[a] = self._wall_pressure(rho_w)
+                    ti.atomic_max(self.red[RHO_WALL_ERR][None], rho_w / self.rho0 - 1.0)  # compression (3.7)
                 self.rho[a] = rho_w
                 self.v_ghost[a] = walls.ghost_velocity(sW, svW, va)
                 self._pair_factors(a, 1.0 / rho_w)
@@ -733,6 +753,19 @@ class Simulation(LanePasses):
                     r2_min = ti.min(r2_min, self.fgrid.min_image(xa - self.x[b]).norm_sqr())
             clear = ti.min(ti.sqrt(r2_min), self.fgrid.stencil_clearance(xa)) - ti.static(K.SUPPORT * self.h)
         return clear
+
+    @ti.func
+    def _wall_pressure(self, rho):
+        """p_w of a storing wall model (3.6): eq. 16, and for summation walls clamped at 0 (it never pulls)."""
+        p = eos.pressure(rho, self.rho0, self.B)
+        if ti.static(self.wall_model == SUMMATION):
+            p = ti.max(p, 0.0)
+        return p
+
+    @ti.func
+    def _wall_p_over_rho2(self, rho):
+        """p_w / rho^2 of _wall_pressure (de = p / rho^2 drho of the walls' stored energy, 3.4.2)."""
+        return self._wall_pressure(rho) / (rho * rho)
 
     @ti.func
     def _p_over_rho2(self, rho):
@@ -1339,8 +1372,9 @@ class Simulation(LanePasses):
         pot = -m * float(np.sum(x[f] @ g))
         internal = m * float(np.sum(eos.internal_energy(rho[f], self.rho0, self.B)))
         stored = 0.0
-        if self.wall_model == DBC and self.nw:
-            stored = m * float(np.sum(eos.internal_energy(rho[self.nf:], self.rho0, self.B)))
+        if self.wall_model in STORING and self.nw:
+            rho_w = rho[self.nf:] if self.wall_model == DBC else np.maximum(rho[self.nf:], self.rho0)  # p_w >= 0
+            stored = m * float(np.sum(eos.internal_energy(rho_w, self.rho0, self.B)))
         return {"kinetic": kin, "potential": pot, "internal": internal, "walls_stored": stored,
                 "total": kin + pot + internal + stored}
 

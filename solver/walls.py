@@ -9,6 +9,9 @@ equation with the fluid, drho_w/dt = sum_f m_f (v_w - v_f) . grad_w W_wf, and p_
 fluid-fluid one, so the energy the walls take is stored in their density, m e(rho_w) (physics.md 3.4.2).
 Both, for the viscous terms of no-slip walls:
     v_w   = 2 v_wall - sum_f v_f W_wf / sum_f W_wf
+Summation walls (physics.md 3.6): the wall particle's density is the kernel sum over its fluid and wall
+neighbours, rho_w = sum_b m W_wb, a function of the positions, so that its stored energy m e(rho_w) is the
+potential of the fluid-wall pressure force; p_w = EOS(rho_w) clamped at 0. A dry wall has its walls' sum.
 """
 import taichi as ti
 
@@ -29,9 +32,19 @@ def dbc_density(rho_w, drho_w, dt, rho0):
 
 
 @ti.func
+def summation_density(fluid_sum, wall_sum):
+    """rho_w = sum_f m W_wf + sum_w' m W_ww': the summation density over fluid and wall particles, a function of
+    the positions alone, so that the wall's stored energy m e(rho_w) is a potential of the pair force (summation
+    walls, physics.md 3.6)."""
+    return fluid_sum + wall_sum
+
+
+@ti.func
 def ghost_velocity(sum_W, sum_vW, v_wall):
     """v_w = 2 v_wall - sum_f v_f W_wf / sum_f W_wf (no-slip, viscous terms only); v_wall without neighbours."""
     v_g = v_wall
     if sum_W > 0.0:
         v_g = 2.0 * v_wall - sum_vW / sum_W
     return v_g
+
+
