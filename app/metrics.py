@@ -64,11 +64,11 @@ def front_x(x_fluid: np.ndarray, dx: float) -> float:
 
 
 def column_height(x_fluid: np.ndarray, dx: float, x_wall: float = 0.0, y_bed: float = 0.0,
-                  strip: float = STRIP_FACTOR) -> float:
+                  strip: float = STRIP_FACTOR, gap: float = GAP_FACTOR) -> float:
     """Water height at the wall [m] = max connected y_centre + dx/2 in the strip x < x_wall + strip dx (2 dx).
 
     The y centres in the strip are walked upward from the bed y_bed; the first
-    gap > GAP_FACTOR dx (the bed counts as the first point) ends the water, so
+    gap > gap dx (GAP_FACTOR; the bed counts as the first point) ends the water, so
     droplets above it, or a droplet on a dry wall, are ignored. 0.0 when the
     strip holds no water connected to the bed; nan without fluid.
     """
@@ -76,19 +76,21 @@ def column_height(x_fluid: np.ndarray, dx: float, x_wall: float = 0.0, y_bed: fl
     if xs.shape[0] == 0:
         return float("nan")
     ys = xs[xs[:, X_AXIS] < x_wall + strip * dx, Y_AXIS]
-    top = _connected_extent(ys, y_bed, GAP_FACTOR * dx)
+    top = _connected_extent(ys, y_bed, gap * dx)
     return 0.0 if top is None else top + EDGE_OFFSET * dx
 
 
-def runup_height(x_fluid: np.ndarray, dx: float, face: float, strip: float = STRIP_FACTOR) -> float:
+def runup_height(x_fluid: np.ndarray, dx: float, face: float, strip: float = STRIP_FACTOR,
+                 gap: float = GAP_FACTOR) -> float:
     """Run-up on a wall whose face is at x = face, the fluid on its low-x side [m]: column_height of the fluid
     mirrored through the face (max connected y_centre + dx/2 in the strip x > face - strip dx, walked up from
-    the bed y = 0)."""
+    the bed y = 0 with steps of at most gap dx). validate dambreak's run-up is this with the defaults (2 dx);
+    the far wall's contact height of wall_gaps takes strip = gap = GAP_REACH."""
     xs = np.array(x_fluid, dtype=float, copy=True)
     if xs.shape[0] == 0:
         return float("nan")
     xs[:, X_AXIS] = face - xs[:, X_AXIS]
-    return column_height(xs, dx, strip=strip)
+    return column_height(xs, dx, strip=strip, gap=gap)
 
 
 # the wall gaps (wall_gaps): the fluid a layer looks at lies within GAP_REACH dx of the wall's face, and the 2h
@@ -122,8 +124,9 @@ def wall_gaps(x_fluid: np.ndarray, dx: float, h: float, face: float, bed: float 
     the side walls) that hold fluid within GAP_REACH dx of the bed, of the column's lowest (y - bed) / dx.
     far: the median, over the dx-high rows [k dx, (k + 1) dx) within [bed + 2h, contact] that hold fluid within
     GAP_REACH dx of the face, of the row's (face - largest x) / dx; contact is the water's contact height on
-    the far wall: the y centres of the fluid within GAP_REACH dx of the face walked up from the bed, the first
-    step of more than GAP_REACH dx ending the water, plus dx/2 (runup_height's walk, in the gap's reach).
+    the far wall, runup_height in the gap's reach: the y centres of the fluid within GAP_REACH dx of the face
+    walked up from the bed, the first step of more than GAP_REACH dx ending the water, plus dx/2. (The 2 dx of
+    column_height would lose the water that keeps 1.5 dx off a wall.)
     On a lattice at rest (the cell-centred scene.lattice) both are 0.5. nan where no column (row) qualifies;
     contact_height [m] is returned too. x_fluid: (N, dim) fluid positions; y is axis 1."""
     xs = np.asarray(x_fluid, dtype=float)
@@ -133,8 +136,7 @@ def wall_gaps(x_fluid: np.ndarray, dx: float, h: float, face: float, bed: float 
     x, y = xs[:, X_AXIS], xs[:, Y_AXIS] - bed
     corner = GAP_CORNER * h
     gap_bed = _median_lowest(x, y, dx, corner, face - corner)
-    top = _connected_extent(y[face - x < GAP_REACH * dx], 0.0, GAP_REACH * dx)
-    contact = 0.0 if top is None else top + EDGE_OFFSET * dx
+    contact = runup_height(np.column_stack([x, y]), dx, face, strip=GAP_REACH, gap=GAP_REACH)
     gap_far = _median_lowest(y, face - x, dx, corner, contact) if contact > 0 else nan
     return {"bed": gap_bed, "far": gap_far, "contact_height": float(contact)}
 

@@ -9,8 +9,9 @@ against the left wall of a tank 5.366 H long; the pressure sensor P1 on the far 
 delta-SPH) runs at each dx (default H/40 and H/80) to t* = t sqrt(g/H) = 7 (--t-end, in s, overrides). Every
 --sample-dt (1e-3 s) the run samples P1 with solver.probes.Probes: a pressure probe on the far wall's face
 (scene.info["far_face"], y = 0.2 H) reads the wall's load, the Shepard mean of the fluid pressure at the face;
-and the run-up on the far wall (app.metrics.runup_height). Every GAP_DT (0.05 s) it samples the wall gaps
-(app.metrics.wall_gaps) and the energy audit (as `validate dambreak`).
+and the run-up on the far wall (app.metrics.runup_height, the connected water within 3 dx of the face walked
+up from the bed in steps of at most 3 dx: the fluid keeps about 1.5 dx off the wall). Every GAP_DT (0.05 s)
+it samples the wall gaps (app.metrics.wall_gaps) and the energy audit (as `validate dambreak`).
 
 The numbers (app.reference.p1_summary; t* = t sqrt(g/H), P1 = p / (rho0 g H), H the column's height):
     rms_P1         the RMS of m(t_i) - P1_i over the experiment's points t_i in [2, 7], m the simulated P1's
@@ -121,7 +122,7 @@ def run_one(cfg: dict, t_end: float, sample_dt: float, guard=None) -> dict:
 
     from . import driver
     from .energyplot import budget_series, record_budget
-    from .metrics import runup_height, wall_gaps
+    from .metrics import GAP_REACH, runup_height, wall_gaps
     from .reference import p1_summary
 
     times = schedule.output_times(t_end, sample_dt, "--sample-dt", schedule.MAX_SAMPLES)
@@ -145,7 +146,7 @@ def run_one(cfg: dict, t_end: float, sample_dt: float, guard=None) -> dict:
         series["P1"].append(float(np.asarray(probes.sample(), dtype=float).ravel()[col]) / (rho0 * g * H))
         x, kind = sim.positions()
         xf = x[kind == 0]
-        series["runup"].append(runup_height(xf, dx, face) / H)
+        series["runup"].append(runup_height(xf, dx, face, strip=GAP_REACH, gap=GAP_REACH) / H)
         if k % gap_every == 0 or last:
             gp = wall_gaps(xf, dx, h, face)
             gaps["t_star"].append(float(sim.t) * t_scale)
