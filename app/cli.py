@@ -66,6 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
     src = p.add_argument_group("configuration")
     add_config_options(src, "--preset", "--config", "--set", "--method", "--cs", "--visc-mult", "--dx", "--t-end",
                        "--arch", "--threads")
+    src.add_argument("--probes", metavar="FILE", help="a YAML file with a list `probes:` (pressure, velocity, level; "
+                     "docs/configuration.md) that replaces the configuration's: a headless run samples them into "
+                     "probes.csv")
     src.add_argument("--list-presets", action="store_true", help="list the presets and exit")
     src.add_argument("--show-config", action="store_true", help="print the resolved YAML and exit")
     run = p.add_argument_group("running")
@@ -131,12 +134,13 @@ def _main(argv) -> int:
     if args.resume:
         from . import headless
         for flag, given in (("--preset", args.preset), ("--config", args.config), ("--frames", args.frames),
-                            ("--overwrite", args.overwrite), ("--show-config", args.show_config)):
+                            ("--overwrite", args.overwrite), ("--show-config", args.show_config),
+                            ("--probes", args.probes)):
             if given:
                 raise ConfigError(flag, given, "not with --resume (the run folder's run.json holds the configuration "
                                   "and the run continues in its folder)")
         return headless.resume(Path(args.resume), overrides=ov, quiet=args.quiet, vtk=args.vtk)
-    cfg = config.resolve(args.preset, args.config, ov)
+    cfg = config.resolve(args.preset, args.config, ov, probes_path=args.probes)
     if args.show_config:
         sys.stdout.write(config.dump(cfg))
         return 0

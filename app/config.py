@@ -1,9 +1,9 @@
 """Run configuration: YAML presets, user files, overrides, strict validation.
 
-A configuration has five sections: scene, physics, time, render, run. Every key
-is declared below with its type, its default and what it accepts; an unknown
-key is an error that suggests the closest valid name. The presets in presets/
-state every key, so a preset run never depends on a default.
+A configuration has five sections: scene, physics, time, render, run, and a list of probes (solver/probes.py,
+sampled into probes.csv). Every key is declared in solver/schema.py (a probe's in solver/probes.py) with its
+type, its default and what it accepts; an unknown key is an error that suggests the closest valid name. The
+presets in presets/ state every key of the sections, so a preset run never depends on a default.
 """
 from __future__ import annotations
 
@@ -15,13 +15,14 @@ from pathlib import Path
 
 import yaml
 
+from solver import probes as probe_specs
 from solver import scene as scenes
 from solver import schema
 from solver.errors import ConfigError
 from solver.params import Params
 from solver.settle import settle
 
-from . import guards
+from . import guards, schedule
 
 
 # the keys of every section, from the one schema (solver/schema.py): the scene's common keys, each case's own,
@@ -30,7 +31,7 @@ COMMON_SCENE = {k.name: k for k in schema.KEYS if k.section == "scene" and k.cas
 CASE_SCENE = {case: {k.name: k for k in schema.KEYS if k.section == "scene" and k.cases and case in k.cases}
               for case in schema.CASES}
 SCHEMA = {sec: schema.keys(sec) for sec in schema.SECTIONS if sec != "scene"}
-SECTIONS = ("description", "scene", "physics", "time", "render", "run")
+SECTIONS = ("description", "scene", "physics", "time", "render", "run", "probes")
 
 
 def preset_names() -> list[str]:
@@ -79,24 +80,24 @@ def parse_yaml(text: str, source: str) -> dict:
     return data
 
 
-def load_file(path: str) -> dict:
+def load_file(path: str, option: str = "--config") -> dict:
     p = Path(path)
     if not p.is_file():
-        raise ConfigError("--config", path, "an existing YAML file")
+        raise ConfigError(option, path, "an existing YAML file")
     try:
         with open(p, "rb") as f:
             data = f.read(MAX_CONFIG_BYTES + 1)
     except OSError as e:
-        raise ConfigError("--config", path, f"a readable YAML file ({e.strerror})") from None
+        raise ConfigError(option, path, f"a readable YAML file ({e.strerror})") from None
     if len(data) > MAX_CONFIG_BYTES:
-        raise ConfigError("--config", path, f"a YAML file of at most {MAX_CONFIG_BYTES // 1024} KiB")
+        raise ConfigError(option, path, f"a YAML file of at most {MAX_CONFIG_BYTES // 1024} KiB")
     try:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError as e:
-        raise ConfigError("--config", path, f"a UTF-8 text file (byte {e.start} is not UTF-8: binary, or another "
+        raise ConfigError(option, path, f"a UTF-8 text file (byte {e.start} is not UTF-8: binary, or another "
                           "encoding such as UTF-16)") from None
     if "\0" in text:
-        raise ConfigError("--config", path, "a text file (this one holds NUL bytes)")
+        raise ConfigError(option, path, "a text file (this one holds NUL bytes)")
     return parse_yaml(text, str(path))
 
 
@@ -115,8 +116,21 @@ def parse_override(item: str) -> tuple[list[str], object]:
     return parts, value
 
 
-def resolve(preset: str | None = None, config_path: str | None = None, overrides=()) -> dict:
-    """Preset or file, then overrides, then defaults: a fully validated config dict."""
+def load_probes(path: str) -> list:
+    """The probes list of a --probes file: a YAML mapping holding only `probes:` (the same list as in a
+    configuration)."""
+    data = load_file(path, "--probes")
+    extra = [k for k in data if k != "probes"]
+    if extra or "probes" not in data:
+        raise ConfigError("--probes", path, "a YAML file holding only a list `probes:` (the same entries as a "
+                          f"configuration's; {'it holds ' + repr(extra[0]) if extra else 'it has none'})")
+    return data["probes"]
+
+
+def resolve(preset: str | None = None, config_path: str | None = None, overrides=(),
+            probes_path: str | None = None) -> dict:
+    """Preset or file, then overrides, then the probes of probes_path (replacing the configuration's), then
+    defaults: a fully validated config dict."""
     if preset is not None and config_path is not None:
         raise ConfigError("--config", config_path, "either --preset or --config, not both")
     if config_path is not None:
@@ -125,6 +139,8 @@ def resolve(preset: str | None = None, config_path: str | None = None, overrides
         name = preset or "dambreak"
         raw = parse_yaml(preset_text(name), f"preset {name}")
     raw = copy.deepcopy(raw)
+    if probes_path is not None:
+        raw["probes"] = load_probes(probes_path)
     for item in overrides:
         if isinstance(item, str):
             parts, value = parse_override(item)
@@ -153,6 +169,7 @@ def validate(raw: dict) -> dict:
         if not isinstance(data, dict):
             raise ConfigError(sec, data, "a mapping")
         out[sec] = _section(sec, data, keys)
+    out["probes"] = probe_specs.check_entries(raw.get("probes"), out["scene"]["dim"])
     _cross_checks(out)
     return out
 
@@ -196,6 +213,12 @@ def _cross_checks(cfg):
                 raise ConfigError(f"scene.{key}", s[key], f"a periodic {name} of at least 3 x 2h = {6 * h:.4g} m "
                                   f"(here {length:.4g} m: raise it or refine dx)")
     guards.check_config(cfg)
+    if cfg["probes"]:
+        tm = cfg["time"]
+        n = schedule.count(tm["t_end"], tm["probe_interval"])
+        if n > schedule.MAX_SAMPLES + 1:
+            raise ConfigError("time.probe_interval", tm["probe_interval"], f"an interval > 0 giving at most "
+                              f"{schedule.MAX_SAMPLES} probe samples up to t = {tm['t_end']:g} s (here {n - 1:.3g})")
 
 
 def _suggest(word, options) -> str:
@@ -254,6 +277,10 @@ def dump(cfg: dict) -> str:
         rows = [(f"  {name}: {scalar(v)}", _comment(_key_of(sec, name, case))) for name, v in cfg[sec].items()]
         width = max(len(r[0]) for r in rows) + 2
         lines += [f"{r.ljust(width)}# {c}" if c else r for r, c in rows]
+    probes = cfg.get("probes") or []
+    lines.append("probes:" + ("" if probes else " []") + "   # probes.csv: each {name, kind, at [m], size [m]} "
+                 "(solver/probes.py)")
+    lines += [f"- {scalar(p)}" for p in probes]
     return "\n".join(lines) + "\n"
 
 
@@ -280,6 +307,20 @@ def markdown() -> str:
                 live = " Live: changes act at the next step." if k.live else ""
                 out.append(f"| `{k.name}` | `{cell(k.default)}` | {k.allowed} | {k.unit} | {k.doc}.{live} | {k.ref} |")
             out.append("")
+    out += ["## probes", "",
+            "A list at the top level of a configuration (or of a `--probes FILE`), each entry a mapping; the probes "
+            "are sampled every `time.probe_interval` into `probes.csv` ([outputs.md](outputs.md) has the columns "
+            "and the formulas). No probes (the default, `probes: []`): no probes.csv. For example:", "",
+            "```yaml", "probes:",
+            "  - {name: p_far, kind: pressure, at: [0.584, 0.02], size: 0.01}   # a wall load sensor on the far wall",
+            "  - {name: u_mid, kind: velocity, at: [0.3, 0.05]}",
+            "  - {name: h_left, kind: level, at: [0.05, 0.0]}",
+            "```", "",
+            "| key | default | allowed | unit | meaning |", "|---|---|---|---|---|"]
+    for k in probe_specs.KEYS:
+        default = "required" if k.name in probe_specs.REQUIRED else f"`{cell(k.default)}`"
+        out.append(f"| `{k.name}` | {default} | {k.allowed} | {k.unit} | {k.doc}. |")
+    out.append("")
     return "\n".join(out)
 
 
