@@ -7,9 +7,9 @@ Stepping, with interrupt handling:
     with SignalGuard() as guard:      SIGINT and SIGTERM only set a flag; the step in hand is finished and
         advance(sim, t, guard)        guard.check() raises exits.Interrupted between two steps
 Writing half (the headless run):
-    Run(cfg, out).run()               frames, metrics.csv, snapshots, run.json; divergence, interrupts and
-                                      file-system errors each end it with one line and an exit status,
-                                      keeping what was written
+    Run(cfg, out).run()               frames, metrics.csv, probes.csv, snapshots, run.json; divergence,
+                                      interrupts and file-system errors each end it with one line and an exit
+                                      status, keeping what was written
 """
 from __future__ import annotations
 
@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from solver import DivergenceError, Simulation, backend
+from solver import probes as probe_specs
 
 from . import config, exits, guards, metrics, schedule
 from .colours import snapshot_label
@@ -92,6 +93,8 @@ def start(cfg: dict, params=None, progress: bool = False, settled: bool = True, 
     """Everything before the first step: guards, backend, scene, Simulation (params: cfg's by default)."""
     start_backend(cfg)
     scene = build_scene(cfg, progress=progress, settled=settled, guard=guard)
+    if cfg.get("probes"):  # the probes' checks that need the scene (its box, its walls), before the Simulation
+        probe_specs.plan(cfg["probes"], scene)
     sim = Simulation(scene, params if params is not None else config.build_params(cfg),
                      max_lost_fraction=cfg["run"]["max_lost_fraction"])
     lo, hi = view_box(scene)
@@ -199,6 +202,44 @@ class ResumePoint:
     snapshots_kept: int  # regular snapshots (snap_NNNNN) up to the snapshot
     previous: dict  # the run.json being continued
     stale: list = field(default_factory=list)  # outputs of the earlier run after the snapshot
+    probe_lines: list = field(default_factory=list)  # the probes.csv rows up to the snapshot, as written
+
+
+class ProbeLog:
+    """The rows of probes.csv: t and the probes' columns (solver.probes), one row per sample.
+
+    The stepping thread formats each row once, as the csv module writes it (a float's repr: it reads back to the
+    same number), and appends it to `lines`; a write hands the writer thread the first n lines, which it joins
+    and writes whole (so rows are never formatted twice, and a write that is dropped loses nothing)."""
+
+    # a frame rewrites probes.csv once it holds this share more rows than the last write (the rewrites then
+    # cost O(rows) in all); a snapshot and the end of a run always write it
+    GROWTH = 0.1
+
+    def __init__(self, columns, lines=()):
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerow(["t", *columns])
+        self.header = buf.getvalue()
+        self.lines = list(lines)
+        self.written = -1  # rows in the last write handed over (-1: none yet)
+
+    def __len__(self) -> int:
+        return len(self.lines)
+
+    def add(self, t: float, values) -> None:
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerow([float(t), *(float(v) for v in values)])
+        self.lines.append(buf.getvalue())
+
+    def due(self) -> bool:
+        """Whether a frame should rewrite the file (it grew by GROWTH since the last write)."""
+        return len(self.lines) > self.written and len(self.lines) - self.written >= self.GROWTH * self.written
+
+    def job(self, path: Path):
+        """The write of the rows so far (a callable for the write queue)."""
+        n, lines, header = len(self.lines), self.lines, self.header
+        self.written = n
+        return lambda: atomic_write_text(path, header + "".join(lines[:n]))
 
 
 SESSION_KEYS = ("status", "t", "steps", "wall_time_s", "compile_time_s", "step_time_s", "particle_steps_per_s",
@@ -232,6 +273,13 @@ class Run:
         self.frames_written = len(self.rows)  # on disk (the writer counts them)
         self.last_snapshot_t = float(resume.state["t"]) if resume else None
         self.lost_warned = len(resume.state.get("lost_ids", ())) if resume else 0
+        # the probes (solver.probes.Probes, made once the Simulation is), their rows, the next multiple of
+        # time.probe_interval to sample at, and the stepping thread's time spent sampling
+        self.probes = None
+        self.probe_log = (ProbeLog(probe_specs.columns_of(cfg["probes"], cfg["scene"]["dim"]),
+                                   resume.probe_lines if resume else ()) if cfg.get("probes") else None)
+        self.probe_next = 0
+        self.probe_time = 0.0
 
     # ------------------------------------------------------------ writers
     def metrics_row(self, snap) -> dict:
@@ -274,8 +322,31 @@ class Run:
         self.render_time += time.perf_counter() - t0
         self.rows.append(self.metrics_row(snap))
         self._write_metrics()
+        if self.probe_log is not None and self.probe_log.due():
+            self._write_probes()
+
+    def _write_probes(self, queued: bool = True):
+        """probes.csv with every row so far (nothing without probes, or when the last write handed over, which
+        comes first, has them all)."""
+        if self.probe_log is not None and len(self.probe_log) != self.probe_log.written:
+            self._write(self.probe_log.job(self.out / "probes.csv"), queued)
+
+    def _probe(self, sim) -> None:
+        """Sample the probes now (a row of probes.csv at the actual t); the next sample is due at the next multiple
+        of time.probe_interval after t."""
+        t0 = time.perf_counter()
+        self.probe_log.add(sim.t, self.probes.sample())
+        dt = self.cfg["time"]["probe_interval"]
+        self.probe_next = math.floor((sim.t + self.probe_eps) / dt) + 1
+        self.probe_time += time.perf_counter() - t0
+
+    def _probe_step(self, sim) -> None:
+        """After each step: sample where the step's end reached the next multiple of time.probe_interval."""
+        if sim.t >= self.probe_next * self.cfg["time"]["probe_interval"] - self.probe_eps:
+            self._probe(sim)
 
     def _snapshot(self, name: str, snap, queued: bool = True):
+        self._write_probes(queued)  # first: a snapshot on disk means the probes' rows up to it are
         state = {f"state_{k}": np.asarray(v) for k, v in self.sim.state().items()}  # copies, taken now
         self._write(lambda: self._write_snapshot(name, snap, state), queued)
 
@@ -326,6 +397,9 @@ class Run:
             "render_fraction": self.render_time / max(wall, 1e-9),
             "write_time_s": self.writes.busy_s if self.writes is not None else 0.0,
             "frames": len(self.rows) if queued else self.frames_written,
+            "probes": len(self.cfg.get("probes") or []),
+            "probe_samples": len(self.probe_log) if self.probe_log is not None else 0,
+            "probe_time_s": self.probe_time,
             "resumed_from": None if self.resume is None else str(self.resume.snapshot),
             "history": history,
             "versions": versions(), "machine": machine(),
@@ -363,6 +437,11 @@ class Run:
         sim = self.sim
         if self.resume is not None:
             sim.load_state(self.resume.state)
+        if self.probe_log is not None:
+            self.probes = probe_specs.Probes(sim, cfg["probes"])
+            self.probe_eps = schedule.tolerance(t_end)
+            dt = tm["probe_interval"]
+            self.probe_next = 0 if self.resume is None else math.floor((sim.t + self.probe_eps) / dt) + 1
         try:
             guard.check()
         except exits.Interrupted as e:
@@ -374,6 +453,7 @@ class Run:
                 self.prepare()
             if self.resume is not None:
                 self._write_metrics(queued=False)  # the rows up to the snapshot: frames after it are written again
+                self._write_probes(queued=False)  # the probes' rows up to the snapshot: later ones are sampled again
         except OSError as e:
             exits.say("sph-app", f"error: {exits.os_reason(e)}")
             return exits.CONFIG
@@ -383,6 +463,8 @@ class Run:
         progress = Progress(t_end, enabled=not self.quiet)
         try:
             if self.resume is None:
+                if self.probes is not None:
+                    self._probe(sim)  # t = 0
                 snap = sim.snapshot()
                 self._frame(snap)
                 self._snapshot("snap_00000", snap)
@@ -393,7 +475,7 @@ class Run:
                              snap_times[j] if j < len(snap_times) else math.inf)
                 t0 = time.perf_counter()
                 try:
-                    advance(sim, t_next, guard, progress)
+                    advance(sim, t_next, guard, progress, self._probe_step if self.probes is not None else None)
                 finally:
                     self.step_wall += time.perf_counter() - t0
                 self._warn_lost(progress)
@@ -418,6 +500,7 @@ class Run:
         progress.update(sim.t, sim.step_count, force=True)
         progress.close()
         try:
+            self._write_probes()
             self._settle_writes()
             data = self.record("completed")
         except OSError as e:

@@ -3,6 +3,7 @@
 Output folder layout:
     frame_00000.png ...   every time.frame_interval of physical time (frame 0 is t = 0), one per metrics row
     metrics.csv           one row per frame (app.metrics.METRIC_COLUMNS)
+    probes.csv            with probes configured: t and the probes' columns, every time.probe_interval
     run.json              resolved config, versions, counts, timings, status, the sessions of a resumed run
     snapshots/snap_*.npz  particle state every time.snapshot_interval (resume starts from the latest)
     vtk/particles_*.vtk   with --vtk, the same instants for ParaView
@@ -23,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from solver import DivergenceError
+from solver import probes as probe_specs
 from solver.errors import ConfigError
 
 from . import config as cfgmod
@@ -168,6 +170,43 @@ def read_metrics(path: Path, t_max: float, eps: float) -> list[dict]:
     return rows
 
 
+def read_probes(path: Path, columns: list, t_max: float, eps: float) -> list[str]:
+    """The probes.csv rows with t <= t_max, each line as it was written; ConfigError naming the line of anything
+    sph-app did not write, or a header other than t and these columns."""
+    what = "a probes.csv written by sph-app"
+    if not path.is_file():
+        raise ConfigError("--resume", str(path), f"{what} (it is missing, and the run's configuration has probes)")
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except OSError as e:
+        raise ConfigError("--resume", str(path), f"{what} that can be read ({e.strerror})") from None
+    except UnicodeDecodeError:
+        raise ConfigError("--resume", str(path), f"{what} (this is not text)") from None
+    lines = text.splitlines(keepends=True)
+    header = ",".join(["t", *columns])
+    if not lines or lines[0].rstrip("\r\n") != header:
+        got = lines[0].rstrip("\r\n")[:120] if lines else ""
+        raise ConfigError("--resume", str(path), f"{what} for the run's probes (its header is {got!r}, the "
+                          f"probes give {header!r})")
+    rows, last = [], -math.inf
+    for n, line in enumerate(lines[1:], start=2):
+        fields = line.rstrip("\r\n").split(",")
+        if len(fields) != len(columns) + 1 or not line.endswith("\n"):
+            raise ConfigError("--resume", str(path), f"{what} (line {n} has {len(fields)} fields, the header "
+                              f"{len(columns) + 1})")
+        try:
+            t = float(fields[0])
+        except ValueError:
+            raise ConfigError("--resume", str(path), f"{what} (line {n}: t = {fields[0]!r} is not a "
+                              "number)") from None
+        if not math.isfinite(t) or t <= last:
+            raise ConfigError("--resume", str(path), f"{what} (line {n}: t = {fields[0]!r} out of order)")
+        last = t
+        if t <= t_max + eps:
+            rows.append(line)
+    return rows
+
+
 def _parse(s):
     if s is None or s == "":
         return None
@@ -220,11 +259,13 @@ def resume(out: Path, overrides=(), quiet: bool = False, vtk: bool = False) -> i
                       f"(extend it with: sph-app --resume {out} --t-end T)")
             return exits.OK
         rows = read_metrics(out / "metrics.csv", t_snap, eps)
+        probe_lines = (read_probes(out / "probes.csv", probe_specs.columns_of(cfg["probes"], cfg["scene"]["dim"]),
+                                   t_snap, eps) if cfg["probes"] else [])
         kept = [int(m.group(1)) for p in out.glob("snapshots/snap_*.npz")
                 if (m := REGULAR_SNAPSHOT.fullmatch(p.name)) and _snapshot_t(p) <= t_snap + eps]
         n_snaps = max(kept) + 1 if kept else 0
         point = ResumePoint(snapshot=snap, state=state, rows=rows, snapshots_kept=n_snaps, previous=prev,
-                            stale=_stale_outputs(folder, len(rows), n_snaps))
+                            stale=_stale_outputs(folder, len(rows), n_snaps), probe_lines=probe_lines)
         return Run(cfg, out, quiet=quiet, vtk=vtk, resume=point, prepare=lambda: folder.remove(point.stale)).run()
 
 

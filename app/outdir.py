@@ -29,8 +29,9 @@ from .fileio import TEMP_PATTERN
 LOCK_NAME = "run.lock"
 
 # what a headless run writes, relative to its folder
-RUN_OUTPUTS = (r"frame_\d{5}\.png", r"metrics\.csv", r"run\.json", r"snapshots/snap_(\d{5}|last|interrupted)\.npz",
-               r"vtk/particles_(\d{5}|last|interrupted)\.vtk", r"particles\.pvd")
+RUN_OUTPUTS = (r"frame_\d{5}\.png", r"metrics\.csv", r"probes\.csv", r"run\.json",
+               r"snapshots/snap_(\d{5}|last|interrupted)\.npz", r"vtk/particles_(\d{5}|last|interrupted)\.vtk",
+               r"particles\.pvd")
 
 
 def _process_start(pid: int) -> str | None:
