@@ -31,6 +31,7 @@ time:
   t_end: 1.7312          # t sqrt(g/H) = 7: 7 sqrt(0.6 / 9.81) = 1.7312 s, past the second impact (t sqrt(g/H) = 5.8)
   frame_interval: 0.05
   snapshot_interval: 0.1
+  probe_interval: 0.001  # probes.csv every 1 ms (validate dambreak_pressure samples P1 so)
 render:
   width: 1280
   height: 720
@@ -41,3 +42,5 @@ run:
   precision: f32
   threads: null
   max_lost_fraction: 0.001   # the share of the fluid that may leave the domain before the run counts as diverged
+probes:                  # probes.csv; a pressure probe within dx/2 of a wall face reads the wall's load there
+  - {name: P1, kind: pressure, at: [3.2196, 0.12]}   # Buchner's sensor: the far wall (5.366 H), y = 0.2 H

@@ -202,6 +202,13 @@ def test_the_preset_is_the_buchner_tank():
         assert abs(sc.info["far_face"] - 5.366 * H) <= dx / 2 + 1e-12
         assert sc.info["far_face"] == sc.interior[1][0]  # the probes' wall faces
     assert "dambreak_pressure" in config.preset_names()
+    # the preset's probe P1 is a wall-load sensor moved onto the far wall's face, at 0.2 H
+    from solver import probes
+    assert [p["name"] for p in cfg["probes"]] == ["P1"] and cfg["time"]["probe_interval"] == 0.001
+    sc = config.build_scene(cfg)
+    plan = probes.plan(cfg["probes"], sc)
+    assert plan["faces"] == [(0, 1)] and plan["mode"][0] == probes.WALL_PRESSURE
+    assert plan["points"][0] == pytest.approx([sc.info["far_face"], 0.2 * H])
 
 
 
