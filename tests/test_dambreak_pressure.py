@@ -152,43 +152,6 @@ def test_wall_gaps_leave_out_the_corners_the_spray_and_dry_columns():
 
 # ---------------------------------------------------------------- the preset and `validate dambreak_pressure`
 
-class _StandInProbes:
-    """solver.probes.Probes' interface (Probes(sim, specs), .columns, .sample() in SI units) for as long as
-    solver/probes.py is not there: a pressure probe is the Shepard mean of the fluid pressure within 2h, clipped
-    at 0."""
-
-    def __init__(self, sim, specs):
-        self.sim, self.specs = sim, list(specs)
-        self.columns = [s["name"] for s in self.specs]
-
-    def sample(self):
-        from solver.kernel import w_np
-        snap = self.sim.snapshot()
-        fluid = snap.kind == 0
-        x, p = snap.x[fluid], snap.p[fluid]
-        out = []
-        for s in self.specs:
-            r = np.linalg.norm(x - np.asarray(s["at"], float), axis=1)
-            w = w_np(r, self.sim.scene.h, self.sim.scene.dim)
-            out.append(max(float(np.sum(w * p) / np.sum(w)), 0.0) if np.sum(w) > 0 else 0.0)
-        return np.array(out)
-
-
-@pytest.fixture
-def probes_module(monkeypatch):
-    """solver.probes, or the stand-in where it does not exist yet."""
-    import importlib
-    import sys
-    import types
-    try:
-        return importlib.import_module("solver.probes")
-    except ModuleNotFoundError:
-        mod = types.ModuleType("solver.probes")
-        mod.Probes = _StandInProbes
-        monkeypatch.setitem(sys.modules, "solver.probes", mod)
-        return mod
-
-
 def test_the_preset_is_the_buchner_tank():
     from app import config
     cfg = config.resolve("dambreak_pressure")
@@ -212,7 +175,7 @@ def test_the_preset_is_the_buchner_tank():
 
 
 
-def test_a_short_validation_writes_the_table_and_the_plots(tmp_path, probes_module):
+def test_a_short_validation_writes_the_table_and_the_plots(tmp_path):
     """H/10 (dx = 0.06 m, 200 fluid), sph, to t = 0.6 s (t* = 2.43): just past the first impact."""
     import csv
 
