@@ -53,7 +53,8 @@ def test_wall_and_interior_pressure_on_a_hydrostatic_tank(tank):
     assert pr.faces["left0"] == (0, 0) and pr.faces["far0"] == (0, 1) and pr.faces["mid0"] is None
     assert pr.points["left0"][0, 0] == 0.0 and pr.points["far0"][0, 0] == face  # moved onto the faces
     sensor = pr.points["farsensor0"]  # n = ceil(2 dx / (dx/2)) = 4 midpoints, dx/2 apart, centred on the point
-    assert len(sensor) == 4 and np.allclose(np.diff(sensor[:, 1]), DX / 2) and sensor[:, 1].mean() == pytest.approx(ys[0])
+    assert len(sensor) == 4 and np.allclose(np.diff(sensor[:, 1]), DX / 2)
+    assert sensor[:, 1].mean() == pytest.approx(ys[0])
 
 
 def test_a_wall_sensor_clips_negative_pressures_and_a_dry_point_reads_zero():
@@ -131,7 +132,8 @@ def test_the_checks_that_need_the_scene():
     p = {"name": "a", "kind": "pressure", "at": [0.1, 0.1]}
     with pytest.raises(ConfigError, match=r"^probes\[1\]\.name = 'a': a name no other probe has \(probes\[0\]"):
         check_entries([p, dict(p)], 2)
-    with pytest.raises(ConfigError, match=r"^probes\[1\]\.name = 'a': a name whose column a_vx is not already taken \(a column of probes\[0\]"):
+    with pytest.raises(ConfigError, match=r"^probes\[1\]\.name = 'a': a name whose column a_vx is not already "
+                                          r"taken \(a column of probes\[0\]"):
         check_entries([{"name": "a", "kind": "velocity", "at": [0.1, 0.1]}, {**p, "name": "a_vx"}][::-1], 2)
     with pytest.raises(ConfigError, match=r"^probes\[0\]\.at = \[5\.0, 0\.1\]: a point inside the domain box"):
         plan([{**p, "at": [5.0, 0.1]}], sc)
