@@ -50,6 +50,28 @@ def test_wall_pressure_equals_a_brute_force_adami_sum():
     assert (ref > 0).sum() > 100 and (ref == 0).sum() > 100  # wet and dry walls both
 
 
+def test_summation_wall_density_is_the_kernel_sum_over_fluid_and_walls():
+    """summation walls: rho_w = sum_b m W_wb over every fluid and wall particle within 2h (itself included), for
+    every wall particle, and p_w = max(EOS(rho_w), 0); the fluid moved off the lattice first, so that the sum is
+    not the lattice's. A wall with no fluid near has its walls' sum alone."""
+    from solver import eos
+    sc = scene.dam_break(0.0073, column_width=18 * 0.0073, walls="summation")
+    rng = np.random.default_rng(7)
+    f0 = sc.kind == FLUID
+    sc.x[f0] += rng.uniform(-0.2, 0.2, (f0.sum(), 2)) * sc.dx
+    sc.x[f0] = np.maximum(sc.x[f0], 0.05 * sc.dx)
+    sim = Simulation(sc, Params(method="sph"))
+    s = sim.snapshot()
+    w = s.kind != FLUID
+    x = s.x.astype(np.float64)
+    ref = np.array([sc.mass * w_np(np.linalg.norm(xa - x, axis=1), sc.h, 2).sum() for xa in x[w]])
+    assert np.abs(s.rho[w] - ref).max() <= 2e-6 * sc.rho0
+    p_ref = np.maximum(sc.B * ((ref / sc.rho0) ** 7 - 1.0), 0.0)
+    assert np.abs(s.p[w] - p_ref).max() <= 1e-3 * p_ref.max()
+    near = np.array([np.linalg.norm(xa - x[~w], axis=1).min() < 2 * sc.h for xa in x[w]])
+    assert near.sum() > 100 and (~near).sum() > 100 and (p_ref[near] > 0).sum() > 20  # wet walls that push
+
+
 @pytest.mark.slow
 def test_dbc_wall_density_follows_the_continuity_sum():
     """dbc walls: over one step, rho_w changes by dt sum_f m (v_w - v_f) . grad_w W_wf with the fluid at the
