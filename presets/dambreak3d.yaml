@@ -9,7 +9,7 @@ scene:
   tank_length: 0.584     # 4a [m]
   tank_height: 1.46      # 10a: spray from the far-wall run-up overtops 4a and 8a walls [m]
   width_particles: 4     # 3D only
-  walls: dbc             # wall model: dbc (dynamic boundary particles) or adami (physics.md 3.6)
+  walls: dbc             # wall model: dbc (dynamic boundary particles), adami or summation (physics.md 3.6)
   across: walls          # 3D only
 physics:
   method: sph            # sph | xsph | present. present diverges after the far-wall impact at this dx (README)
@@ -31,6 +31,7 @@ time:
   t_end: 1.0
   frame_interval: 0.02   # frames at 0.1, 0.2, ... 1.0 s, the paper's instants
   snapshot_interval: 0.1
+  probe_interval: 0.001  # simulated time between probe samples (probes.csv, with probes listed)
 render:
   width: 1280
   height: 720

@@ -12,7 +12,7 @@ scene:
   fluctuation: 0.1       # initial Gaussian fluctuations, standard deviation / u* (every component)
   seed: 1                # numpy default_rng seed of the fluctuations: same seed, same run
   width_particles: 4     # unused by open_channel (the width is width_over_depth)
-  walls: dbc             # wall model: dbc (dynamic boundary particles) or adami (physics.md 3.6)
+  walls: dbc             # wall model: dbc (dynamic boundary particles), adami or summation (physics.md 3.6)
   bed: log_law           # the log-law wall stress at the bed (docs/channel.md); no_slip: no-slip bed particles
   bed_roughness: 0.0     # k_s [m]: 0 is the smooth-wall law u+ = ln(y+)/0.41 + 5.0
 physics:
@@ -35,6 +35,7 @@ time:
   t_end: 18.0            # 9.8 flow-through times L/U = 1.84 s
   frame_interval: 0.5
   snapshot_interval: 0.2 # 0.11 L/U: 45 snapshots in the last half, channel-stats' default window
+  probe_interval: 0.001  # simulated time between probe samples (probes.csv, with probes listed)
 render:
   width: 1280
   height: 720

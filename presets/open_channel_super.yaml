@@ -35,6 +35,7 @@ time:
   t_end: 0.38            # 10 flow-through times L/U = 0.0378 s
   frame_interval: 0.01
   snapshot_interval: 0.004 # 0.11 L/U: 47 snapshots in the last half, channel-stats' default window
+  probe_interval: 0.001  # simulated time between probe samples (probes.csv, with probes listed)
 render:
   width: 1280
   height: 720
