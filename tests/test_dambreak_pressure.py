@@ -205,7 +205,7 @@ def test_a_short_validation_writes_the_table_and_the_plots(tmp_path):
     assert len(r["series"]["t_star"]) == 601 and len(r["gaps"]["t_star"]) == 13  # every 1 ms, every 50 ms
     assert r["probe"]["at"] == [pytest.approx(3.24), pytest.approx(0.12)]  # the face at round(L / dx) dx, 0.2 H
     text = (out / "report.md").read_text()
-    assert "| sph | 10 | dbc | completed |" in text and "Marrone et al. 2011, H/320" in text
+    assert "| sph | 10 | summation | completed |" in text and "Marrone et al. 2011, H/320" in text
     assert "`sph-app validate dambreak_pressure --dx 0.06 --t-end 0.6 --methods sph --out" in text
 
 
