@@ -140,17 +140,22 @@ def _why(e) -> str:
     return f"truncated or damaged: {text}"
 
 
-def read_metrics(path: Path, t_max: float, eps: float) -> list[dict]:
-    """The metrics.csv rows with t <= t_max; ConfigError naming the line of anything sph-app did not write."""
-    what = "a metrics.csv written by sph-app"
+def _resume_text(path: Path, what: str, missing: str) -> str:
+    """A run file's text for a resume; ConfigError naming it where it is missing, unreadable or not UTF-8."""
     if not path.is_file():
-        raise ConfigError("--resume", str(path), f"{what} (it is missing)")
+        raise ConfigError("--resume", str(path), f"{what} ({missing})")
     try:
-        text = path.read_bytes().decode("utf-8")
+        return path.read_bytes().decode("utf-8")
     except OSError as e:
         raise ConfigError("--resume", str(path), f"{what} that can be read ({e.strerror})") from None
     except UnicodeDecodeError:
         raise ConfigError("--resume", str(path), f"{what} (this is not text)") from None
+
+
+def read_metrics(path: Path, t_max: float, eps: float) -> list[dict]:
+    """The metrics.csv rows with t <= t_max; ConfigError naming the line of anything sph-app did not write."""
+    what = "a metrics.csv written by sph-app"
+    text = _resume_text(path, what, "it is missing")
     reader = csv.DictReader(text.splitlines())
     if not reader.fieldnames or "t" not in reader.fieldnames:
         raise ConfigError("--resume", str(path), f"{what} (its header has no column t)")
@@ -174,14 +179,7 @@ def read_probes(path: Path, columns: list, t_max: float, eps: float) -> list[str
     """The probes.csv rows with t <= t_max, each line as it was written; ConfigError naming the line of anything
     sph-app did not write, or a header other than t and these columns."""
     what = "a probes.csv written by sph-app"
-    if not path.is_file():
-        raise ConfigError("--resume", str(path), f"{what} (it is missing, and the run's configuration has probes)")
-    try:
-        text = path.read_bytes().decode("utf-8")
-    except OSError as e:
-        raise ConfigError("--resume", str(path), f"{what} that can be read ({e.strerror})") from None
-    except UnicodeDecodeError:
-        raise ConfigError("--resume", str(path), f"{what} (this is not text)") from None
+    text = _resume_text(path, what, "it is missing, and the run's configuration has probes")
     lines = text.splitlines(keepends=True)
     header = ",".join(["t", *columns])
     if not lines or lines[0].rstrip("\r\n") != header:
