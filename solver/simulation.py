@@ -724,12 +724,22 @@ class Simulation(LanePasses):
                     # the change of the energy stored in the wall's own density, m [e(rho_new) - e(rho_old)] (3.4.2);
                     # the XSPH displacement's share of it is XSPH's work
                     de = terms.internal_energy_change(m_b, self._wall_p_over_rho2, self.rho[a], rho_w)
-                    share = 0.0
-                    if ti.static(with_xs):
-                        if D + D_xs != 0.0:
-                            share = D_xs / (D + D_xs)
-                    self.red[DE_STORED][None] += (1.0 - share) * de
-                    self.red[DE_STORED_XSPH][None] += share * de
+                    if ti.static(mode == SUMMATION):
+                        # the displacement's part of drho_w/dt = D + D_xs over the step, at the mean p/rho^2 (3.4.2):
+                        # bounded where D + D_xs is near 0, which the ratio of the rates (below) is not
+                        de_xs = 0.0
+                        if ti.static(with_xs):
+                            de_xs = m_b * 0.5 * (self._wall_p_over_rho2(self.rho[a]) + self._wall_p_over_rho2(rho_w)) \
+                                * dt_wall * D_xs
+                        self.red[DE_STORED][None] += de - de_xs
+                        self.red[DE_STORED_XSPH][None] += de_xs
+                    else:
+                        share = 0.0
+                        if ti.static(with_xs):
+                            if D + D_xs != 0.0:
+                                share = D_xs / (D + D_xs)
+                        self.red[DE_STORED][None] += (1.0 - share) * de
+                        self.red[DE_STORED_XSPH][None] += share * de
                     self.p[a] = self._wall_pressure(rho_w)
                     ti.atomic_max(self.red[RHO_WALL_ERR][None], rho_w / self.rho0 - 1.0)  # compression (3.7)
                 self.rho[a] = rho_w

@@ -71,3 +71,19 @@ def test_the_tank_at_rest_budget_closes(walls):
         assert rows[-1]["walls_stored"] > 0 and abs(rows[-1]["works"]["walls"]) < 1e-4 * E0
     else:
         assert rows[-1]["walls_stored"] == 0.0
+
+
+@pytest.mark.slow
+def test_summation_walls_book_the_xsph_displacement_as_xsph_work():
+    """xsph with summation walls, the dam break at 7.3 mm to 1 s: the walls' stored energy that the XSPH
+    displacement's part of the wall density rate causes is XSPH's work (physics.md 3.4.2, 3.6), so the walls'
+    work stays below 0.5 % of E0 (measured 0.33 %; split by the ratio of the rates, as for dbc, it read 2.7 %
+    and XSPH's -1.2 %), and moving it between the two leaves the closure as it is."""
+    sim = Simulation(scene.dam_break(0.0073, walls="summation"), Params(method="xsph"))
+    E0 = sim.energy()["total_0"]
+    walls = []
+    for k in range(1, 21):
+        sim.advance_to(0.05 * k)
+        walls.append(sim.energy()["works"]["walls"])
+    assert max(walls) < 0.005 * E0
+    assert sim.energy()["works"]["xsph"] > 0.0
