@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from solver.simulation import WORKS
+
 FLUID_KIND = 0  # solver.scene.FLUID (not imported: this module must not need the solver)
 GAP_FACTOR = 2.0  # a gap > 2 dx (twice the rest spacing) between centres ends the water body
 EDGE_OFFSET = 0.5  # edge = extreme centre + dx/2
@@ -24,8 +26,7 @@ X_AXIS, Y_AXIS = 0, 1  # y is the vertical axis in 2D and 3D scenes
 
 # the energy audit (Simulation.energy(), physics.md 3.4.2): the energies [J], the cumulative works of the
 # non-conservative ingredients [J] and the closure error E - E0 - sum W [J]
-WORK_COLUMNS = ["work_viscous", "work_div_v", "work_walls", "work_delta_sph", "work_xsph", "work_lost",
-                "work_wall_stress", "work_kernel_correction"]
+WORK_COLUMNS = [f"work_{k}" for k in WORKS]
 ENERGY_COLUMNS = ["kinetic_energy", "potential_energy", "internal_energy", "walls_stored_energy", "total_energy",
                   *WORK_COLUMNS, "closure_error"]
 METRIC_COLUMNS = ["t", "step", "dt", "n_fluid", "front_x", "column_height", *ENERGY_COLUMNS,

@@ -22,9 +22,9 @@ N_IN_WALL, WALL_DEPTH = 6, 7
 # the energy audit (physics.md 3.4.2): powers [W] of the viscous terms (laminar + SPS), the -v div v term, the
 # walls' forces on the fluid (force pass) and their share of the fluid's internal energy (update), delta-SPH
 # (internal energy) and XSPH (potential energy of its displacement); and the change [J] of the energy stored
-# in the walls' own density (dbc walls, pre-pass)
+# in the walls' own density (dbc and summation walls, the walls' pass)
 P_VISC, P_DIVV, P_WALL, P_WALL_IE, P_DELTA, P_XSPH, DE_STORED = 8, 9, 10, 11, 12, 13, 14
-RHO_WALL_ERR = 15  # max |rho/rho0 - 1| of the wall particles (dbc walls, pre-pass; the local sound speed)
+RHO_WALL_ERR = 15  # max (rho/rho0 - 1) of the wall particles (dbc and summation walls, the walls' pass; the local sound speed)
 # m a_k . a of the same three (force pass): symplectic Euler's kick changes the kinetic energy by exactly
 # sum_k [dt m a_k . v^n + dt^2/2 m a_k . a], a = sum_k a_k, so each term's work is booked with v^n + dt a / 2
 Q_VISC, Q_DIVV, Q_WALL = 16, 17, 18

@@ -652,7 +652,8 @@ class Simulation(LanePasses):
     @ti.func
     def _wall_cell_state(self, k, dt_wall, mode: ti.template(), with_xs: ti.template(), pass_no, disp, skip):
         """The wall particles of non-empty wall cell k (physics.md 3.6), one dryness test a cell: Adami's
-        extrapolated pressure (walls.adami_state), or the dbc walls' continuity (walls.dbc_density); and the
+        extrapolated pressure (walls.adami_pressure), the dbc walls' continuity (walls.dbc_density) or the summation
+        walls' kernel sum (walls.summation_density); and the
         no-slip ghost velocity of both (walls.ghost_velocity). with_xs: the fluid moves with v + eps x^ (XSPH),
         and the dbc walls' continuity sees that velocity, so that a drift into the wall compresses it. Where
         skip, a particle that stays dry is left as it is (wall_skip in __init__)."""
