@@ -1,6 +1,5 @@
 """What the pair passes share (simulation.py, lanes.py): the compile-time options of the force pass, the slots
-of the reductions they write into the numpy array `stats`, and the wall models' codes."""
-from .schema import WALL_MODELS
+of the reductions they write into the numpy array `stats`."""
 
 # bits of the force pass's compile-time `one_pass` option: the Verlet pass (physics.md 3.7) and which of
 # its extra terms it sums; WITH_SPS: the SPS stress is on (the lane pass compiles it in or out, the pass
@@ -56,9 +55,3 @@ def booked_work(weight: float, leapfrog: bool, p: float, r: float, q: float) -> 
     leapfrog step, weight = (dt_{n-1} + dt_n) / 2, half the span of its chain (physics.md 3.4.2)."""
     return weight * ((r if leapfrog else p) + (weight if leapfrog else 0.5 * weight) * q)
 
-
-# wall models (schema.WALL_MODELS) as compile-time codes: their index there
-DBC, ADAMI, SUMMATION = (WALL_MODELS.index(m) for m in ("dbc", "adami", "summation"))
-# the models whose walls store energy in their own density (physics.md 3.4.2: walls_stored)
-STORING = (DBC, SUMMATION)
-WALL_CODE = {name: k for k, name in enumerate(WALL_MODELS)}

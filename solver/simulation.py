@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import taichi as ti
 
-from . import backend, eos, parallel, terms, walls
+from . import backend, eos, parallel, terms, wall_models, walls
 from . import wall_function as wfn
 from . import kernel as K
 from .errors import ConfigError, DivergenceError
@@ -54,11 +54,11 @@ from .grid import NeighbourGrid
 from .integrator import DT_COLLAPSE, RHO_ERROR_LIMIT, VERLET_EULER_EVERY, adaptive_dt
 from .lanes import LANES, LanePasses
 from .params import Params
-from .passes import (A_MAX, ADAMI, STORING, SUMMATION, CHECKSUM, booked_work, DBC, DE_STORED, DE_STORED_XSPH, FORCE_SLOTS, N_IN_WALL, NEXT_SLOTS, RHO_COMP, N_OUT, N_STATS, NU_MAX, ONE_PASS,
+from .passes import (A_MAX, CHECKSUM, booked_work, DE_STORED, DE_STORED_XSPH, FORCE_SLOTS, N_IN_WALL, NEXT_SLOTS, RHO_COMP, N_OUT, N_STATS, NU_MAX, ONE_PASS,
                      P_DELTA, P_DIVV, P_KGC, P_VISC, P_WALL, P_WALL_IE, P_XSPH, Q_DIVV, Q_KGC, Q_VISC, Q_WALL, R_DIVV, R_KGC,
                      R_VISC, R_WALL,
                      RHO_ERR, RHO_WALL_ERR, DISP2_MAX, N_WALLS_DONE,
-                     V_MAX, WALL_CODE, WALL_DEPTH, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_KGC, WITH_XSPH)
+                     V_MAX, WALL_DEPTH, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_KGC, WITH_XSPH)
 from .scene import FLUID, LOST, WALL, WALL_SLIP, Scene
 from .terms import ETA2
 
@@ -172,7 +172,9 @@ class Simulation(LanePasses):
         self.w_norm = K.norm(d, self.h)
         # rho0 g / c0^2: the hydrostatic density gradient that delta-SPH must not diffuse (Fourtakas et al. 2019)
         self.rho_h_grad = tuple(self.rho0 * g / (self.c0 * self.c0) for g in self.body)
-        self.wall_model = WALL_CODE[scene.walls]
+        # the wall models (solver/wall_models.py), each bound to this simulation; the scene's is wall_model, a code
+        self.wall_models = wall_models.bound(self)
+        self.wall_model = wall_models.code(scene.walls)
         # compile-time: the axis normal to the smooth plane of the WALL_SLIP particles, -1 for none (3.6)
         self.slip_axis = -1 if scene.slip_plane_axis is None else int(scene.slip_plane_axis)
         self.nf = self.n_fluid
@@ -462,7 +464,7 @@ class Simulation(LanePasses):
             self._set_wall_pressure(np.ascontiguousarray(np.asarray(p_walls), dtype=np_real))
         self._sort(after_load=True)
         self._walls(from_fluid=grad_v is None)  # a fresh scene: dbc walls start from the Adami extrapolation
-        if grad_v is None and self.wall_model == DBC:
+        if grad_v is None and self.wall_models[self.wall_model].fresh_start is not None:
             self._walls()  # and take their pressure from that density, as every later state does (p = EOS(rho_w))
         fluid_rho = np.asarray(rho)[np.asarray(kind) == FLUID]
         self.rho_comp = float(max((fluid_rho / self.rho0 - 1.0).max(), 0.0)) if len(fluid_rho) else 0.0
@@ -600,7 +602,8 @@ class Simulation(LanePasses):
         pass [m], < 0 where it is not known (the lane update does not measure it): no wall particle is then
         skipped."""
         if self.n_wall_cells:
-            mode = ADAMI if (from_fluid and self.wall_model == DBC) else self.wall_model
+            start = self.wall_models[self.wall_model].fresh_start
+            mode = wall_models.code(start) if (from_fluid and start is not None) else self.wall_model
             self._wall_pass += 1
             # a dry particle's state is that of the last pass where that ran the same model (after a fresh
             # load's Adami start, p = EOS(rho0) of the first dbc pass is not Adami's p = 0)
@@ -657,6 +660,7 @@ class Simulation(LanePasses):
         no-slip ghost velocity of both (walls.ghost_velocity). with_xs: the fluid moves with v + eps x^ (XSPH),
         and the dbc walls' continuity sees that velocity, so that a drift into the wall compresses it. Where
         skip, a particle that stays dry is left as it is (wall_skip in __init__)."""
+        model = self.wall_models[mode]  # compile-time: mode is a template argument
         c = self.wall_cells[k]
         w0, w1 = self.wgrid.cell_start[c] + self.nf, self.wgrid.cell_start[c + 1] + self.nf
         wet = 0
@@ -666,10 +670,11 @@ class Simulation(LanePasses):
             fc = wc
             fc[0] = wc[0] * ti.static(self.fgrid.x_split)
             wet = 1 if self.fgrid.has_particles_near(fc, ti.static(self.fgrid.x_split - 1)) else 0
-        # most walls of a tall tank stay dry: Adami and summation walls are written when they dry out (Adami: p = 0;
-        # summation: the walls' own sum), then left alone; a dry dbc wall keeps its density
+        # most walls of a tall tank stay dry: a model's walls are written when they dry out where its dry state is
+        # not its last wet one (written_dry: Adami p = 0, summation the walls' own sum), then left alone; a dry dbc
+        # wall keeps its density
         recompute = wet == 1
-        if ti.static(mode == ADAMI or mode == SUMMATION):
+        if ti.static(model.written_dry):
             recompute = recompute or self.wall_wet_pass[c] == pass_no - 1  # wet at the last pass: write it dry
         # the clearances of this cell's particles are current where the pass before found the cell wet too
         clear_ok = skip != 0 and wet == 1 and self.wall_wet_pass[c] == pass_no - 1
@@ -680,7 +685,7 @@ class Simulation(LanePasses):
             for a in range(w0, w1):
                 if clear_ok and self.wall_clear[a - self.nf] > disp:  # dry when last computed, and since
                     self.wall_clear[a - self.nf] -= disp
-                    if ti.static(mode != ADAMI):  # as computing it would: its (unchanged) density in the maximum
+                    if ti.static(model.own_density):  # as computing it would: its (unchanged) density in the maximum
                         ti.atomic_max(self.red[RHO_WALL_ERR][None], self.rho[a] / self.rho0 - 1.0)
                     continue
                 self.red[N_WALLS_DONE][None] += 1.0
@@ -701,10 +706,10 @@ class Simulation(LanePasses):
                             W = K.w(q, self.w_norm)
                             sW += W
                             svW += self.v[b] * W
-                            if ti.static(mode == ADAMI):
+                            if ti.static("pressure" in model.sums):
                                 spW += self.p[b] * W
                                 srW += self.rho[b] * W * r_wf
-                            else:  # the wall's own continuity sum, with the wall's velocity (3.3, 3.6)
+                            if ti.static("continuity" in model.sums):  # with the wall's velocity (3.3, 3.6)
                                 gP = F * r_wf
                                 if ti.static(self.slip_axis >= 0):
                                     if smooth_a:  # a smooth plane wall: the normal part (3.6)
@@ -712,37 +717,7 @@ class Simulation(LanePasses):
                                 D += terms.continuity(m_b, va - self.v[b], gP)
                                 if ti.static(with_xs):  # and the fluid's XSPH displacement (physics.md 2, 3.6)
                                     D_xs += terms.continuity(m_b, -self.xs_g[b], gP)
-                rho_w = self.rho[a]
-                if ti.static(mode == ADAMI):
-                    p_w = walls.adami_pressure(sW, spW, srW, ti.Vector(self.body))
-                    rho_w = eos.density(p_w, self.rho0, self.B)
-                    self.p[a] = p_w
-                else:
-                    if ti.static(mode == SUMMATION):  # the kernel sum over fluid and walls (3.6)
-                        rho_w = walls.summation_density(m_b * sW, self.wall_sum[a - self.nf])
-                    else:
-                        rho_w = walls.dbc_density(rho_w, D + D_xs, dt_wall, self.rho0)
-                    # the change of the energy stored in the wall's own density, m [e(rho_new) - e(rho_old)] (3.4.2);
-                    # the XSPH displacement's share of it is XSPH's work
-                    de = terms.internal_energy_change(m_b, self._wall_p_over_rho2, self.rho[a], rho_w)
-                    if ti.static(mode == SUMMATION):
-                        # the displacement's part of drho_w/dt = D + D_xs over the step, at the mean p/rho^2 (3.4.2):
-                        # bounded where D + D_xs is near 0, which the ratio of the rates (below) is not
-                        de_xs = 0.0
-                        if ti.static(with_xs):
-                            de_xs = m_b * 0.5 * (self._wall_p_over_rho2(self.rho[a]) + self._wall_p_over_rho2(rho_w)) \
-                                * dt_wall * D_xs
-                        self.red[DE_STORED][None] += de - de_xs
-                        self.red[DE_STORED_XSPH][None] += de_xs
-                    else:
-                        share = 0.0
-                        if ti.static(with_xs):
-                            if D + D_xs != 0.0:
-                                share = D_xs / (D + D_xs)
-                        self.red[DE_STORED][None] += (1.0 - share) * de
-                        self.red[DE_STORED_XSPH][None] += share * de
-                    self.p[a] = self._wall_pressure(rho_w)
-                    ti.atomic_max(self.red[RHO_WALL_ERR][None], rho_w / self.rho0 - 1.0)  # compression (3.7)
+                rho_w = model.state(a, sW, spW, srW, D, D_xs, dt_wall, with_xs)  # writes p_w (wall_models.py)
                 self.rho[a] = rho_w
                 self.v_ghost[a] = walls.ghost_velocity(sW, svW, va)
                 self._pair_factors(a, 1.0 / rho_w)
@@ -764,19 +739,6 @@ class Simulation(LanePasses):
                     r2_min = ti.min(r2_min, self.fgrid.min_image(xa - self.x[b]).norm_sqr())
             clear = ti.min(ti.sqrt(r2_min), self.fgrid.stencil_clearance(xa)) - ti.static(K.SUPPORT * self.h)
         return clear
-
-    @ti.func
-    def _wall_pressure(self, rho):
-        """p_w of a storing wall model (3.6): eq. 16, and for summation walls clamped at 0 (it never pulls)."""
-        p = eos.pressure(rho, self.rho0, self.B)
-        if ti.static(self.wall_model == SUMMATION):
-            p = ti.max(p, 0.0)
-        return p
-
-    @ti.func
-    def _wall_p_over_rho2(self, rho):
-        """p_w / rho^2 of _wall_pressure (de = p / rho^2 drho of the walls' stored energy, 3.4.2)."""
-        return self._wall_pressure(rho) / (rho * rho)
 
     @ti.func
     def _p_over_rho2(self, rho):
@@ -1383,9 +1345,9 @@ class Simulation(LanePasses):
         pot = -m * float(np.sum(x[f] @ g))
         internal = m * float(np.sum(eos.internal_energy(rho[f], self.rho0, self.B)))
         stored = 0.0
-        if self.wall_model in STORING and self.nw:
-            rho_w = rho[self.nf:] if self.wall_model == DBC else np.maximum(rho[self.nf:], self.rho0)  # p_w >= 0
-            stored = m * float(np.sum(eos.internal_energy(rho_w, self.rho0, self.B)))
+        model = self.wall_models[self.wall_model]
+        if model.own_density and self.nw:
+            stored = m * float(np.sum(model.stored_energy(rho[self.nf:], self.rho0, self.B)))
         return {"kinetic": kin, "potential": pot, "internal": internal, "walls_stored": stored,
                 "total": kin + pot + internal + stored}
 

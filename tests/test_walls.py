@@ -202,3 +202,14 @@ def test_3d_walls_pass_skips_the_wall_particles_that_stay_dry(walls):
     for name in ("x", "v", "rho", "p"):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
     assert sim.t == ref.t and sim.step_count == ref.step_count
+
+
+def test_every_wall_model_a_configuration_accepts_has_a_class():
+    """schema.WALL_MODELS (the names scene.walls accepts) and wall_models.MODELS (their classes) list the same
+    models in the same order: a model's index is its compile-time code in both."""
+    from solver import schema, wall_models
+    assert tuple(wall_models.MODELS) == schema.WALL_MODELS
+    for name, cls in wall_models.MODELS.items():
+        assert cls.name == name and wall_models.code(name) == schema.WALL_MODELS.index(name)
+        assert set(cls.sums) <= {"pressure", "continuity"}
+        assert cls.fresh_start is None or cls.fresh_start in wall_models.MODELS
