@@ -244,43 +244,63 @@ def run_validation(methods=DEFAULT_METHODS, dxs=DEFAULT_DXS, out_dir="validation
     if sample_dt > t_end:
         raise ConfigError("--sample-dt", sample_dt, f"at most --t-end = {t_end} s")
     sample_times(t_end, sample_dt)
+    cfgs, folder = prepare(preset, methods, dxs, overrides, out_dir, OUTPUTS)
+    out = folder.path
+    results = {"preset": preset, "methods": list(methods), "dxs": list(dxs), "t_end": t_end,
+               "sample_dt": sample_dt, "overrides": [_ov_text(o) for o in overrides],
+               "snapshot_times": [s for s in SNAPSHOT_TIMES if s <= t_end + schedule.tolerance(t_end)], "runs": []}
+    from .reference import CITATION
+    results["experiment"] = CITATION
+    results["command"] = "sph-app validate " + " ".join(
+        [preset] + [f"--dx {d:g}" for d in dxs] + [f"--t-end {t_end:g}", f"--methods {','.join(methods)}"]
+        + [f"--set {_ov_text(o)}" for o in overrides] + [f"--out {out_dir}"])
+    def line(i, rec):
+        m, dx = cfgs[i][0], cfgs[i][1]
+        return (f"{m} dx = {dx:g} m, {rec['n_fluid']} fluid: {rec['status']} "
+                f"at t = {rec['t_reached']:.3f} s, {rec['steps']} steps, {rec['wall_s']:.1f} s wall; "
+                f"rms Z = {rec['rms_Z']:.3f} (shift T {rec['shift_T']:+.3f}: {rec['rms_Z_shifted']:.3f}), "
+                f"rms H = {rec['rms_H']:.3f}; energy: rise {rec['max_dE_pct']:.2f} %, closure "
+                f"{rec['max_closure_pct']:.2f} %, walls {rec['max_walls_pct']:.2f} % of E0, "
+                f"{rec['n_lost']} lost, {rec['n_in_wall_max']} in walls")
+
+    collect(folder, overwrite, results, _runs(cfgs, t_end, sample_dt, jobs, guard, quiet), len(cfgs), write_outputs, line,
+            quiet, each=lambda i, rec: _write_panel_images(out, rec, finest=(cfgs[i][1] == min(dxs))))
+    return results
+
+
+def prepare(preset, methods, dxs, overrides, out_dir, outputs):
+    """Every run's configuration (method, dx, config), each checked and its resources guarded before any
+    runs, and the output folder (OutputFolder of the validation's file names `outputs`)."""
     cfgs = [(m, dx, _run_config(preset, m, dx, overrides)) for dx in dxs for m in methods]  # all checked first
     for m, _, cfg in cfgs:
         cfg["_label"] = m
     for _, _, cfg in cfgs:
         guards.check_resources(cfg)
-    folder = OutputFolder(out_dir, "--out", OUTPUTS)
-    out = folder.path
-    results = {"preset": preset, "methods": list(methods), "dxs": list(dxs), "t_end": t_end,
-               "sample_dt": sample_dt, "overrides": [_ov_text(o) for o in overrides],
-               "snapshot_times": [s for s in SNAPSHOT_TIMES if s <= t_end + schedule.tolerance(t_end)], "runs": []}
+    return cfgs, OutputFolder(out_dir, "--out", outputs)
+
+
+def collect(folder, overwrite: bool, results: dict, runs, n: int, write, line, quiet: bool, each=None) -> None:
+    """The run records of `runs` ((index, record) as they finish) into results["runs"] in the order of the
+    command line, under the output folder's lock (a folder holding another validation needs overwrite): the
+    machine and date stamped, the folder's old outputs removed before the first is written, each(i, record)
+    for its own files, write(folder.path, results) after each, and line(i, record) on stderr unless quiet
+    (the validations of validate.py and validate_pressure.py)."""
     from .driver import machine
-    from .reference import CITATION
-    results["experiment"] = CITATION
     results["machine"], results["date"] = machine(), time.strftime("%Y-%m-%d")
-    results["command"] = "sph-app validate " + " ".join(
-        [preset] + [f"--dx {d:g}" for d in dxs] + [f"--t-end {t_end:g}", f"--methods {','.join(methods)}"]
-        + [f"--set {_ov_text(o)}" for o in overrides] + [f"--out {out_dir}"])
     with folder.locked():
         folder.require_empty(overwrite, "--overwrite replaces a validation")
         done = {}
-        for i, rec in _runs(cfgs, t_end, sample_dt, jobs, guard, quiet):
-            m, dx = cfgs[i][0], cfgs[i][1]
+        for i, rec in runs:
             if not done:
                 folder.remove(folder.ours())
-            _write_panel_images(out, rec, finest=(dx == min(dxs)))
+            if each is not None:
+                each(i, rec)
             done[i] = rec
-            results["runs"] = [done[k] for k in sorted(done)]  # in the order of the command line
-            write_outputs(out, results)
+            results["runs"] = [done[k] for k in sorted(done)]
+            write(folder.path, results)
             if not quiet:
                 extra = f"; {rec['message']}" if rec["status"] != "completed" else ""
-                print(f"validate: [{i + 1}/{len(cfgs)}] {m} dx = {dx:g} m, {rec['n_fluid']} fluid: {rec['status']} "
-                      f"at t = {rec['t_reached']:.3f} s, {rec['steps']} steps, {rec['wall_s']:.1f} s wall; "
-                      f"rms Z = {rec['rms_Z']:.3f} (shift T {rec['shift_T']:+.3f}: {rec['rms_Z_shifted']:.3f}), "
-                      f"rms H = {rec['rms_H']:.3f}; energy: rise {rec['max_dE_pct']:.2f} %, closure "
-                      f"{rec['max_closure_pct']:.2f} %, walls {rec['max_walls_pct']:.2f} % of E0, "
-                      f"{rec['n_lost']} lost, {rec['n_in_wall_max']} in walls{extra}", file=sys.stderr, flush=True)
-    return results
+                print(f"validate: [{i + 1}/{n}] {line(i, rec)}{extra}", file=sys.stderr, flush=True)
 
 
 def _runs(cfgs, t_end, sample_dt, jobs, guard, quiet, child=None):

@@ -35,7 +35,6 @@ from __future__ import annotations
 import csv
 import io
 import math
-import sys
 import time
 from pathlib import Path
 
@@ -43,13 +42,12 @@ import numpy as np
 
 from solver.errors import ConfigError
 
-from . import guards, schedule
+from . import schedule
 from .argbase import check_positive
 from .colours import pyplot
 from .fileio import atomic_write_text, json_text, save_figure
-from .outdir import OutputFolder
-from .validate import (_check_dxs, _check_methods, _colour, _f3, _fmt, _ov_text, _run_config, _runs, _status_note,
-                       _styles, energy_summary)
+from .validate import (_check_dxs, _check_methods, _colour, _f3, _fmt, _ov_text, _runs, _status_note, _styles, collect,
+                       energy_summary, prepare)
 
 PRESET = "dambreak_pressure"
 PRESETS = (PRESET,)  # the presets `sph-app validate` runs this validation for
@@ -209,7 +207,6 @@ def run_validation(methods=DEFAULT_METHODS, dxs=None, out_dir="validation", t_en
     """Run every entry x dx (default H/40 and H/80) to t_end (default t* = 7), write the table and the plots into
     out_dir; returns the results dict. Bad input raises ConfigError before any run starts."""
     from . import config
-    from .driver import machine
     from .reference import BUCHNER_CITATION, MARRONE_CITATION
     methods = _check_methods(methods)
     base = config.resolve(preset, overrides=list(overrides))
@@ -223,43 +220,28 @@ def run_validation(methods=DEFAULT_METHODS, dxs=None, out_dir="validation", t_en
     if sample_dt > t_end:
         raise ConfigError("--sample-dt", sample_dt, f"at most --t-end = {t_end:g} s")
     schedule.output_times(t_end, sample_dt, "--sample-dt", schedule.MAX_SAMPLES)
-    cfgs = [(m, dx, _run_config(preset, m, dx, overrides)) for dx in dxs for m in methods]  # all checked first
-    for m, _, cfg in cfgs:
-        cfg["_label"] = m
-    for _, _, cfg in cfgs:
-        guards.check_resources(cfg)
-    folder = OutputFolder(out_dir, "--out", OUTPUTS)
-    out = folder.path
+    cfgs, folder = prepare(preset, methods, dxs, overrides, out_dir, OUTPUTS)
     results = {"preset": preset, "methods": list(methods), "dxs": list(dxs), "t_end": t_end,
                "t_star_end": t_end * math.sqrt(base["physics"]["g"] / base["scene"]["column_height"]),
                "sample_dt": sample_dt, "gap_dt": GAP_DT, "overrides": [_ov_text(o) for o in overrides],
                "experiment": BUCHNER_CITATION, "reference": MARRONE_CITATION, "references": reference_rows(),
                "runs": []}
-    results["machine"], results["date"] = machine(), time.strftime("%Y-%m-%d")
     results["command"] = "sph-app validate " + " ".join(
         [preset] + [f"--dx {d:g}" for d in dxs] + ([f"--t-end {t_end:g}"] if given_t_end else [])
         + ([f"--sample-dt {sample_dt:g}"] if sample_dt != PROBE_DT else []) + [f"--methods {','.join(methods)}"]
         + [f"--set {_ov_text(o)}" for o in overrides] + [f"--out {out_dir}"])
-    with folder.locked():
-        folder.require_empty(overwrite, "--overwrite replaces a validation")
-        done = {}
-        for i, rec in _runs(cfgs, t_end, sample_dt, jobs, guard, quiet, child=_run_child):
-            m, dx = cfgs[i][0], cfgs[i][1]
-            if not done:
-                folder.remove(folder.ours())
-            done[i] = rec
-            results["runs"] = [done[k] for k in sorted(done)]  # in the order of the command line
-            write_outputs(out, results)
-            if not quiet:
-                extra = f"; {rec['message']}" if rec["status"] != "completed" else ""
-                print(f"validate: [{i + 1}/{len(cfgs)}] {m} dx = {dx:g} m (H/{rec['H_over_dx']:.0f}), "
-                      f"{rec['n_fluid']} fluid: {rec['status']} at t* = {rec['t_star_reached']:.3f}, {rec['steps']} "
-                      f"steps, {rec['wall_s']:.1f} s wall; RMS P1 {_f3(rec['rms_P1'])} over [2, 7], "
-                      f"{_f3(rec['rms_P1_early'])} over [2, 5.5]; mean P1 [3, 5] {_f3(rec['mean_P1'])}; peak "
-                      f"{_f3(rec['peak_P1'])} at t* {_f3(rec['t_peak'])}; gaps bed {_f3(rec['gap_bed'])} dx, far "
-                      f"wall {_f3(rec['gap_far'])} dx; energy closure {rec['max_closure_pct']:.2f} %, walls "
-                      f"{rec['max_walls_pct']:.2f} % of E0, {rec['n_lost']} lost, {rec['n_in_wall_max']} in walls"
-                      f"{extra}", file=sys.stderr, flush=True)
+    def line(i, rec):
+        m, dx = cfgs[i][0], cfgs[i][1]
+        return (f"{m} dx = {dx:g} m (H/{rec['H_over_dx']:.0f}), "
+                f"{rec['n_fluid']} fluid: {rec['status']} at t* = {rec['t_star_reached']:.3f}, {rec['steps']} "
+                f"steps, {rec['wall_s']:.1f} s wall; RMS P1 {_f3(rec['rms_P1'])} over [2, 7], "
+                f"{_f3(rec['rms_P1_early'])} over [2, 5.5]; mean P1 [3, 5] {_f3(rec['mean_P1'])}; peak "
+                f"{_f3(rec['peak_P1'])} at t* {_f3(rec['t_peak'])}; gaps bed {_f3(rec['gap_bed'])} dx, far "
+                f"wall {_f3(rec['gap_far'])} dx; energy closure {rec['max_closure_pct']:.2f} %, walls "
+                f"{rec['max_walls_pct']:.2f} % of E0, {rec['n_lost']} lost, {rec['n_in_wall_max']} in walls")
+
+    collect(folder, overwrite, results, _runs(cfgs, t_end, sample_dt, jobs, guard, quiet, child=_run_child), len(cfgs),
+            write_outputs, line, quiet)
     return results
 
 
