@@ -177,7 +177,7 @@ def _jet(t):
 
 
 # ---------------------------------------------------------------- read-outs
-READOUT_LINES = 9  # the read-outs box: these lines, the stability line and a recording line
+READOUT_LINES = 9  # the read-outs box: these lines, the stability line and a recording line (one more with probes)
 
 
 def readout_lines(st: dict, dim: int) -> list:
@@ -199,7 +199,13 @@ def readout_lines(st: dict, dim: int) -> list:
             f"stepping {100 * st['step_share']:.0f} %",
             f"display {st['fps']:.1f} fps   {n} steps/frame{' (auto)' if st['auto_steps'] else ''}",
             split,
-            f"{st['method']}   C_S = {st['cs']:.3f}   viscosity x{st['visc_mult']:.3g}   {st['density_diffusion']}"]
+            f"{st['method']}   C_S = {st['cs']:.3f}   viscosity x{st['visc_mult']:.3g}   {st['density_diffusion']}"] \
+        + ([probe_line(st["probes"])] if st.get("probes") else [])
+
+
+def probe_line(values) -> str:
+    """The probes' read-out: NAME = value unit for each probes.csv column (gui_state.probe_values)."""
+    return "probes: " + "   ".join(f"{c} = {v:.4g} {u}" for c, v, u in values)
 
 
 # ---------------------------------------------------------------- the walls as rectangles (2D)
@@ -664,7 +670,8 @@ class GuiApp:
         # read-outs, top left over the empty part of the tank
         box_w = min(0.36, 420 / self.W)
         lines = readout_lines(st, self.sim.dim)
-        g.begin("read-outs", 0.01, 0.01, box_w, (35 + READOUT_LINES * 17) / self.H)  # GGUI sizes a window once
+        n_lines = READOUT_LINES + (1 if st.get("probes") else 0)  # a line of probes where the configuration has them
+        g.begin("read-outs", 0.01, 0.01, box_w, (35 + n_lines * 17) / self.H)  # GGUI sizes a window once
         for text in lines:
             g.text(text)
         if st["state"] == "diverged":
@@ -931,9 +938,11 @@ def run_gui(cfg: dict, args) -> int:
     scene_obj, sim = setup.scene, setup.sim
     log = _JsonLog(getattr(args, "gui_log", None))
     spf = getattr(args, "steps_per_frame", None)
+    from solver.probes import Probes
     ctrl = gs.GuiController(sim, ranges=gs.default_ranges(scene_obj, cfg["render"]["vmax"]),
                             t_end=cfg["time"]["t_end"], log=log,
-                            steps_per_frame=None if spf in (None, "auto") else int(spf))
+                            steps_per_frame=None if spf in (None, "auto") else int(spf),
+                            probes=Probes(sim, cfg["probes"]) if cfg.get("probes") else None)
     app = GuiApp(cfg, scene_obj, sim, ctrl, args)
     try:
         try:

@@ -63,8 +63,11 @@ class GuiController:
     """The model of the window: a Simulation plus the state of every control."""
 
     def __init__(self, sim, ranges: dict | None = None, t_end: float | None = None, log=None,
-                 clock=time.perf_counter, steps_per_frame: int | None = None, energy=total_energy):
+                 clock=time.perf_counter, steps_per_frame: int | None = None, energy=total_energy, probes=None):
         self.sim = sim
+        # the configuration's probes (solver.probes.Probes of sim, or None), read at every status
+        self.probes = probes
+        self.probe_units = probe_units(probes.specs, sim.dim) if probes is not None else []
         self.initial = sim.state()  # t = 0, for reset
         self.clock = clock
         self._energy_fn = energy
@@ -381,7 +384,19 @@ class GuiController:
                 "step_time": self._step_time, "draw_time": self._other_time,
                 "steps_time": None if self._step_time is None else self._step_time * self.steps_per_frame,
                 "energy": energy, "energy_change": d_energy, "density_diffusion": sim.params.diffusion_label(),
-                **self.model(), **self.rates()}
+                "probes": self.probe_values(), **self.model(), **self.rates()}
+
+    def probe_values(self) -> list:
+        """[(column, value, unit)] of the probes now (solver.probes; one kernel launch), [] without probes."""
+        if self.probes is None:
+            return []
+        return [(c, float(v), u) for c, v, u in zip(self.probes.columns, self.probes.sample(), self.probe_units)]
+
+
+def probe_units(specs, dim: int) -> list:
+    """The unit of each probes.csv column (solver.probes.columns_of's order): Pa, m, or m/s per component."""
+    units = {"pressure": ["Pa"], "level": ["m"], "velocity": ["m/s"] * dim}
+    return [u for s in specs for u in units[s["kind"]]]
 
 
 # ---------------------------------------------------------------- --gui-script

@@ -336,6 +336,26 @@ def test_read_outs_show_energy_the_frame_split_and_the_density_diffusion(ctrl):
     assert "frame: 13 steps 39.0 ms (3.00 ms each), drawing 17.2 ms" in text and "stepping 69 %" in text
 
 
+def test_read_outs_show_the_configurations_probes_with_their_units(sim):
+    """With probes (solver.probes), the read-outs gain a line of their values now, in SI units; they equal a
+    sample of the same probes."""
+    from app import gui
+    from solver.probes import Probes
+    specs = [{"name": "P1", "kind": "pressure", "at": [sim.scene.info["far_face"], 0.01]},
+             {"name": "H1", "kind": "level", "at": [0.05, 0.0]}, {"name": "U1", "kind": "velocity", "at": [0.05, 0.05]}]
+    c = gs.GuiController(sim, ranges=gs.default_ranges(sim.scene), steps_per_frame=2, probes=Probes(sim, specs))
+    c.run_frame()
+    st = c.status()
+    lines = gui.readout_lines(st, dim=2)
+    assert len(lines) + 2 == gui.READOUT_LINES + 1
+    ref = Probes(sim, specs).sample()
+    assert [name for name, _, _ in st["probes"]] == ["P1", "H1", "U1_vx", "U1_vy"]
+    assert [u for _, _, u in st["probes"]] == ["Pa", "m", "m/s", "m/s"]
+    assert np.allclose([v for _, v, _ in st["probes"]], ref)
+    assert lines[-1].startswith("probes: P1 = ") and f"H1 = {ref[1]:.4g} m" in lines[-1]
+    assert gs.GuiController(sim, ranges=gs.default_ranges(sim.scene)).status()["probes"] == []
+
+
 def test_wall_rectangles_cover_exactly_the_wall_particles_cells():
     from app import gui
     sc = scene.dam_break(0.0073)
