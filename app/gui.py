@@ -56,7 +56,7 @@ IMGUI_INI = "imgui.ini"
 # colour kernel), panel_time (canvas and panel calls) and show_time (rendering and presenting the frame)
 STATUS_KEYS = ("state", "dt", "method", "cs", "visc_mult", "delta_sph", "field", "steps_per_frame", "auto_steps",
                "fps", "steps_per_s", "sim_per_wall", "step_share", "step_time", "draw_time", "energy",
-               "energy_change")
+               "energy_change", "probes")
 
 
 # ---------------------------------------------------------------- availability
