@@ -28,7 +28,8 @@ along z, app.render).
 A method that diverges (solver.DivergenceError) is frozen at its last good frame,
 greyed out and labelled "diverged at t = ... s"; the others go on to t_end.
 compare.json (next to the video unless --json) records each method's status and energy budget
-(physics.md 3.4.2) at every output time, and compare_energy.png (beside it) draws the budgets.
+(physics.md 3.4.2) at every output time, and the configuration's probes there (solver.probes: "probes", t
+and a column each, SI units), and compare_energy.png (beside it) draws the budgets.
 
 Per-method values: --cs, --visc-mult and --dt-fixed take one number for every method
 or a comma-separated list METHOD=VALUE (a bare number in the list is the value of
@@ -545,6 +546,7 @@ class Lane:
     series: dict = field(default_factory=lambda: {"t": [], "front_x": []})
     energy: dict = field(default_factory=dict)  # the energy budget at each output time (app.energyplot)
     E0: float = 0.0
+    probes: dict = field(default_factory=dict)  # the configuration's probes at each output time: t and a column each
 
 
 class Comparison:
@@ -579,10 +581,14 @@ class Comparison:
                 lane.sim = Simulation(self.scene, lane.params)
                 lane.setup_s = time.perf_counter() - t
                 lane.snap = lane.sim.snapshot()
-        for lane in self.lanes:  # the budget from t = 0
+        from solver.probes import Probes
+        specs = cfg.get("probes") or []  # the probes (solver.probes), one set a Simulation
+        self.probes = {id(s): Probes(s, specs) for s in ([self.shared] if shared else [ln.sim for ln in self.lanes])}
+        for lane in self.lanes:  # the budget and the probes from t = 0
             sim = self.shared if shared else lane.sim
             lane.energy, lane.E0 = budget_series(), float(sim.energy0)
             record_budget(lane.energy, sim)
+            self.record_probes(lane, sim)
         dim, dx = self.scene.dim, self.scene.dx
         titles = [f"{p.source} ({dim}D, dx = {1000 * dx:.3g} mm, {self.scene.n_fluid} fluid particles)"
                   + ("   magenta: Martin & Moyce (1952) front" if p.overlay else ""),
@@ -630,11 +636,20 @@ class Comparison:
         lane.steps = int(sim.step_count)
         t = time.perf_counter()
         record_budget(lane.energy, sim)
+        self.record_probes(lane, sim)
         lane.snap = sim.snapshot()
         if self.shared is not None:
             lane.state = sim.state()
         lane.swap_s += time.perf_counter() - t
         return True
+
+    def record_probes(self, lane: Lane, sim) -> None:
+        """The configuration's probes now into lane.probes (t and a column each), where it has any."""
+        probes = self.probes[id(sim)]
+        if len(probes):
+            lane.probes.setdefault("t", []).append(float(sim.t))
+            for c, v in zip(probes.columns, probes.sample()):
+                lane.probes.setdefault(c, []).append(float(v))
 
     def lane_panel(self, lane: Lane, t: float, frozen=None) -> np.ndarray:
         snap = lane.snap
@@ -773,6 +788,8 @@ class Comparison:
             if lane.series["t"]:
                 rec["series"] = lane.series
             rec["energy"], rec["E0"] = lane.energy, lane.E0
+            if lane.probes:
+                rec["probes"] = lane.probes
             lanes.append(rec)
         data = {"status": status, "source": p.source, "methods": list(p.methods), "runs": lanes,
                 "video": str(p.video), "video_format": p.video_format,

@@ -239,3 +239,20 @@ def test_3d_preset_side_views(tmp_path):
     for r in rec["runs"]:
         p = _panel(frames[-1], r["panel"])
         assert (p[..., 2] > 200).sum() > 100  # blue water in each side view
+
+
+def test_the_configurations_probes_are_in_compare_json(tmp_path):
+    """compare --preset dambreak_pressure: each method's P1 (solver.probes) at every output time, t = 0 first,
+    in compare.json; the same values whether the methods share one Simulation or have one each."""
+    recs = []
+    for mode in ("shared", "per-method"):
+        d = tmp_path / mode
+        rc = main_compare(["--preset", "dambreak_pressure", "--dx", "0.06", "--t-end", "0.1", "--frame-interval",
+                           "0.05", "--size", "320x160", "--methods", "sph,present", "--kernels", mode,
+                           "--video", str(d / "c.mp4")])
+        assert rc == 0
+        recs.append(_json(d / "compare.json"))
+    for run in recs[0]["runs"]:
+        assert run["probes"]["t"] == pytest.approx([0.0, 0.05, 0.1]) and len(run["probes"]["P1"]) == 3
+        assert run["probes"]["P1"][0] == 0.0  # the column has not reached the far wall
+    assert [r["probes"] for r in recs[0]["runs"]] == [r["probes"] for r in recs[1]["runs"]]
