@@ -118,11 +118,6 @@ def atomic_write_text(path, text: str) -> None:
         f.write(text)
 
 
-def atomic_write_bytes(path, data: bytes) -> None:
-    with atomic_file(path, "wb") as f:
-        f.write(data)
-
-
 def atomic_savez(path, **arrays) -> None:
     """np.savez_compressed, whole or not at all."""
     with atomic_file(path, "wb") as f:

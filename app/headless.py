@@ -23,30 +23,17 @@ from pathlib import Path
 
 import numpy as np
 
-from solver import DivergenceError
 from solver import probes as probe_specs
 from solver.errors import ConfigError
 
 from . import config as cfgmod
-from . import driver, exits, metrics, schedule
-from .driver import Run, ResumePoint, view_box  # noqa: F401  (view_box: the window's)
+from . import exits, metrics, schedule
+from .driver import ResumePoint, Run
 from .outdir import OutputFolder
 
-EXIT_DIVERGED = exits.DIVERGED  # the window's (app.gui)
 REGULAR_SNAPSHOT = re.compile(r"snap_(\d{5})\.npz")
 STATE_ARRAYS = ("x", "v", "rho", "grad_v", "m", "kind", "pid")  # of Simulation.state(), in every snapshot
 STATE_SCALARS = ("t", "step", "dt", "dt0")
-
-
-def build_scene_shown(cfg: dict, show: bool = True, settled: bool = True):
-    """driver.build_scene with its progress bar; a divergence while settling is one line on stderr and None
-    (the caller exits 3 with nothing written)."""
-    try:
-        return driver.build_scene(cfg, progress=show, settled=settled)
-    except DivergenceError as e:
-        exits.say("sph-app", f"settling the scene (scene.settle_time = {cfg['scene'].get('settle_time', 0):g} s) "
-                  f"{e}; nothing was written")
-        return None
 
 
 def run(cfg: dict, out: Path, overwrite: bool = False, quiet: bool = False, vtk: bool = False,

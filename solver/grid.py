@@ -163,11 +163,6 @@ class NeighbourGrid:
         return lin
 
     @ti.func
-    def segment_cells(self, c, s):
-        """Linear cell range [l0, l1] of stencil segment s around cell c; ok is False outside the domain."""
-        return self.segment_span_cells(c, 0, s)
-
-    @ti.func
     def segment_span_cells(self, c, span, s):
         """Linear cell range [l0, l1] of stencil segment s around the cells c .. c + span (along x) of one row
         (a chunk of lanes); ok is False outside the domain. On a periodic x axis segment s = 2 r + 1 is row

@@ -51,7 +51,7 @@ class LanePasses:
     the neighbours, of dim (or dim^2) lane vectors, each a variable."""
 
     @ti.func
-    def _lane_load(self, a0, a1, f: ti.template()):
+    def _lane_load(self, a0, f: ti.template()):
         """Lane vector of scalar field f[a0 .. a0 + LANES - 1]."""
         out = ti.Vector.zero(float, LANES)
         for l in ti.static(range(LANES)):
@@ -67,7 +67,7 @@ class LanePasses:
         return out
 
     @ti.func
-    def _lane_load_vec(self, a0, a1, f: ti.template()):
+    def _lane_load_vec(self, a0, f: ti.template()):
         """The components of vector field f[a0 .. a0 + LANES - 1], a list of dim lane vectors."""
         return [self._lane_load_component(a0, f, k) for k in ti.static(range(self.dim))]
 
@@ -365,7 +365,7 @@ class LanePasses:
         m_b = ti.static(self.mass)
         dim = ti.static(self.dim)
         self._reset_stats(FORCE_SLOTS)
-        n_it, nb, per = parallel.spread(self.fgrid.n_chunks[None], ti.static(self.spread_threads))
+        n_it, _blocks, per = parallel.spread(self.fgrid.n_chunks[None], ti.static(self.spread_threads))
         for it in range(n_it):  # chunk t = parallel.contiguous(it, ...): all threads share the chunks (parallel.py)
             t = parallel.contiguous(it, per, self.fgrid.n_chunks[None])
             if t < 0:
@@ -373,10 +373,10 @@ class LanePasses:
             nu, dv, eps, dc = nu_m, div_v, eps_xsph, delta_coeff  # loop-local copies (see Simulation._forces)
             a0, a1 = self.fgrid.chunk_a0[t] & 0x3FFFFFFF, self.fgrid.chunk_a1[t]  # see the module's docstring
             cc, span = self.fgrid.coord_of(self.fgrid.chunk_cell[t]), self.fgrid.chunk_span[t]
-            xa = self._lane_load_vec(a0, a1, self.x)
-            va = self._lane_load_vec(a0, a1, self.v)
-            rho_a = self._lane_load(a0, a1, self.rho)
-            pa_r2, inv_rho_a = self._lane_load(a0, a1, self.p_r2), self._lane_load(a0, a1, self.inv_rho)
+            xa = self._lane_load_vec(a0, self.x)
+            va = self._lane_load_vec(a0, self.v)
+            rho_a = self._lane_load(a0, self.rho)
+            pa_r2, inv_rho_a = self._lane_load(a0, self.p_r2), self._lane_load(a0, self.inv_rho)
             T = self._lane_sps_tensor(a0, one_pass)
             ap, av, D, D_diff, apf, D_f, G, xs = self._lane_force_sums(
                 cc, span, xa, va, rho_a, pa_r2, inv_rho_a, T, nu, dc, one_pass)
@@ -397,13 +397,13 @@ class LanePasses:
             own = self._lane_own(a0, a1)
             ti.atomic_max(self.red[A_MAX][None], self._own_max(own, ti.sqrt(vec.dot(a, a))))
             ti.atomic_max(self.red[V_MAX][None], self._own_max(own, ti.sqrt(vec.dot(va, va))))
-            ti.atomic_max(self.red[NU_MAX][None], self._own_max(own, self._lane_load(a0, a1, self.nu_t)))
+            ti.atomic_max(self.red[NU_MAX][None], self._own_max(own, self._lane_load(a0, self.nu_t)))
             a_visc, a_divv, a_wall = av, ad, self._minus(self._minus(ap, av), apf)
             self._book_power(P_VISC, Q_VISC, own, va, a_tot, a_visc)
             self._book_power(P_DIVV, Q_DIVV, own, va, a_tot, a_divv)
             self._book_power(P_WALL, Q_WALL, own, va, a_tot, a_wall)
             if ti.static(one_pass & ONE_PASS):
-                v_prev = self._lane_load_vec(a0, a1, self.v_prev)
+                v_prev = self._lane_load_vec(a0, self.v_prev)
                 self.red[R_VISC][None] += self._own_sum(own, terms.power(m_b, v_prev, a_visc))
                 self.red[R_DIVV][None] += self._own_sum(own, terms.power(m_b, v_prev, a_divv))
                 self.red[R_WALL][None] += self._own_sum(own, terms.power(m_b, v_prev, a_wall))
@@ -443,7 +443,7 @@ class LanePasses:
         self._reset_next_checks()
         self._reset_stats((P_WALL_IE, P_DELTA, P_XSPH))
         self._kick(dt)
-        n_it, nb, per = parallel.spread(self.fgrid.n_chunks[None], ti.static(self.spread_threads))
+        n_it, _blocks, per = parallel.spread(self.fgrid.n_chunks[None], ti.static(self.spread_threads))
         for it in range(n_it):  # as in _forces_lanes_k
             t = parallel.contiguous(it, per, self.fgrid.n_chunks[None])
             if t < 0:
@@ -451,10 +451,10 @@ class LanePasses:
             dt_, eps, dc = dt, eps_xsph, delta_coeff  # loop-local copies (see Simulation._forces)
             a0, a1 = self.fgrid.chunk_a0[t] & 0x3FFFFFFF, self.fgrid.chunk_a1[t]  # see the module's docstring
             cc, span = self.fgrid.coord_of(self.fgrid.chunk_cell[t]), self.fgrid.chunk_span[t]
-            xa = self._lane_load_vec(a0, a1, self.x)
-            va = self._lane_load_vec(a0, a1, self.v_n)  # v^{n+1}
-            rho_a = self._lane_load(a0, a1, self.rho)
-            pa_r2 = self._lane_load(a0, a1, self.p_r2)
+            xa = self._lane_load_vec(a0, self.x)
+            va = self._lane_load_vec(a0, self.v_n)  # v^{n+1}
+            rho_a = self._lane_load(a0, self.rho)
+            pa_r2 = self._lane_load(a0, self.p_r2)
             sums = self._lane_sums(cc, span, xa, va, self.v_n, rho_a, pa_r2, rho_a * 0.0, (), 0.0, dc, WITH_GRAD | on)
             D, D_diff, D_f, G, xs_sum = sums[2], sums[3], sums[5], sums[6], sums[7]
             xs = xs_sum

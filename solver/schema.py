@@ -61,10 +61,6 @@ def _choice(*opts):
     return lambda v: v in opts
 
 
-def _finite(v):
-    return math.isfinite(v)
-
-
 DB, TANK, CHANNEL = ("dambreak",), ("tank_at_rest",), ("open_channel",)
 KEYS = (
     # ------------------------------------------------------------ scene

@@ -884,7 +884,7 @@ class Simulation(LanePasses):
         The audit's powers (3.4.2) from the terms' separate sums: pressure ap, viscous av."""
         m = ti.static(self.mass)
         self._reset_stats(FORCE_SLOTS)
-        n_it, nb, per = parallel.spread(self.fgrid.n_active[None], ti.static(self.spread_threads))
+        n_it, _blocks, per = parallel.spread(self.fgrid.n_active[None], ti.static(self.spread_threads))
         for it in range(n_it):  # particle a = parallel.contiguous(it, ...): all threads share them (parallel.py)
             a = parallel.contiguous(it, per, self.fgrid.n_active[None])
             if a < 0:
@@ -953,7 +953,7 @@ class Simulation(LanePasses):
         self._reset_next_checks()
         self._reset_stats((P_WALL_IE, P_DELTA, P_XSPH))
         self._kick(dt)
-        n_it, nb, per = parallel.spread(self.fgrid.n_active[None], ti.static(self.spread_threads))
+        n_it, _blocks, per = parallel.spread(self.fgrid.n_active[None], ti.static(self.spread_threads))
         for it in range(n_it):  # as in _forces
             a = parallel.contiguous(it, per, self.fgrid.n_active[None])
             if a < 0:
