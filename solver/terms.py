@@ -3,7 +3,7 @@
 Notation: r_ab = r_a - r_b, v_ab = v_a - v_b, gW = grad_a W_ab = F r_ab (kernel.grad_w_factor),
 V_b = m_b / rho_b, and r_dot_gW = r_ab . gW = F r^2, inv_r2e = 1 / (r^2 + 0.01 h^2).
 A pair function returns the contribution of one neighbour b to particle a. Vectors are ti.Vector (the
-passes over particles, 2D and 3D) or tuples of lane vectors (the 2D lane passes, lanes.py); solver/vec.py
+passes over particles) or lists of lane vectors (the lane passes, lanes.py; 2D and 3D alike); solver/vec.py
 has the algebra, elementwise over the lanes. So each formula below is written once, and both pass
 families call it; tests/test_lanes.py checks them against each other.
 """
