@@ -7,9 +7,9 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 
 from .exits import UsageError
+from .guards import cpu_count
 
 
 class Parser(argparse.ArgumentParser):
@@ -22,17 +22,6 @@ def _config_error(key, value, allowed):
     return ConfigError(key, value, allowed)
 
 
-def cpu_count() -> int:
-    return os.cpu_count() or 1
-
-
-def check_threads(key: str, n) -> None:
-    """A thread count from 1 to the CPU count (None: all cores)."""
-    if n is None:
-        return
-    top = cpu_count()
-    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= top:
-        raise _config_error(key, n, f"a CPU thread count from 1 to {top} (the CPU count here), or null for all")
 
 
 def check_positive(key: str, value, allowed: str = "a number > 0", top: float | None = None):

@@ -89,9 +89,11 @@ class Setup:
 
 
 def start(cfg: dict, params=None, progress: bool = False, settled: bool = True, renderer: bool = True,
-          guard=None) -> Setup:
-    """Everything before the first step: guards, backend, scene, Simulation (params: cfg's by default)."""
-    start_backend(cfg)
+          guard=None, backend_started: bool = False) -> Setup:
+    """Everything before the first step: guards, backend (unless the caller started it: backend_started),
+    scene, Simulation (params: cfg's by default)."""
+    if not backend_started:
+        start_backend(cfg)
     scene = build_scene(cfg, progress=progress, settled=settled, guard=guard)
     if cfg.get("probes"):  # the probes' checks that need the scene (its box, its walls), before the Simulation
         probe_specs.plan(cfg["probes"], scene)

@@ -7,6 +7,8 @@ the estimate and the limit.
 """
 from __future__ import annotations
 
+import os
+
 from solver.errors import ConfigError
 from solver.scene import wall_layers
 
@@ -95,9 +97,21 @@ def memory_available() -> float | None:
         return None
 
 
+def cpu_count() -> int:
+    return os.cpu_count() or 1
+
+
+def check_threads(key: str, n) -> None:
+    """A thread count from 1 to the CPU count (None: all cores)."""
+    if n is None:
+        return
+    top = cpu_count()
+    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= top:
+        raise ConfigError(key, n, f"a CPU thread count from 1 to {top} (the CPU count here), or null for all")
+
+
 def check_resources(cfg: dict, copies: int = 1) -> None:
     """Threads and memory, before Taichi starts; copies: Simulations of the scene held at once."""
-    from .argbase import check_threads
     check_threads("run.threads", cfg["run"]["threads"])
     est = estimate(cfg)
     need = est["bytes"] + (copies - 1) * (est["bytes"] - RUNTIME_BYTES)

@@ -930,8 +930,8 @@ def run_gui(cfg: dict, args) -> int:
         why = display_problem()
         if why is not None:
             return _no_window(why, DISPLAY_HINT)
-    try:  # the run driver's set-up half: guards, scene (settled where asked), Simulation
-        setup = driver.start(cfg, progress=True, renderer=False)
+    try:  # the run driver's set-up half: scene (settled where asked), Simulation
+        setup = driver.start(cfg, progress=True, renderer=False, backend_started=True)
     except DivergenceError as e:
         exits.say("sph-app", f"settling the scene (scene.settle_time = {cfg['scene'].get('settle_time', 0):g} s) {e}")
         return exits.DIVERGED

@@ -329,6 +329,17 @@ def periodic_box(counts, dx: float = 0.01, h_factor: float = 1.3, velocity=None,
 
 KAPPA = 0.41  # von Karman constant of the log law (physics.md 5.3)
 LOG_B = 5.0  # additive constant of the log law u+ = ln(y+)/kappa + B
+B_ROUGH = 8.5  # additive constant of the rough-wall log law u+ = ln(y/k_s)/kappa + 8.5 (Nikuradse 1933)
+Y_MIN = 0.25  # the wall law's distance is at least Y_MIN dx (solver/wall_function.py)
+
+
+def check_roughness(k_s, dx: float) -> float:
+    """k_s >= 0, small enough that the rough law's ln(y/k_s)/kappa + 8.5 > 0 at y = Y_MIN dx."""
+    top = Y_MIN * dx * math.exp(KAPPA * B_ROUGH)
+    if isinstance(k_s, bool) or not isinstance(k_s, (int, float)) or not (0.0 <= k_s < top):
+        raise ConfigError("scene.bed_roughness", k_s, f"a roughness k_s from 0 (smooth) to below {top:.4g} m "
+                          f"(the rough law needs y > k_s exp(-0.41 x 8.5) at y = {Y_MIN:g} dx)")
+    return float(k_s)
 
 
 def log_law_crossing(kappa: float = KAPPA, b: float = LOG_B) -> float:
@@ -419,7 +430,6 @@ def open_channel(dx: float | None = None, h_factor: float = 1.3, dim: int = 3, d
         raise ConfigError("scene.fluctuation", fluctuation, "a number >= 0 (a fraction of u*)")
     dx = depth / 10.0 if dx is None else float(dx)
     if bed == "log_law":
-        from .wall_function import check_roughness  # (wall_function imports this module)
         bed_roughness = check_roughness(bed_roughness, dx)
     h = h_factor * dx
     nl = wall_layers(h, dx)

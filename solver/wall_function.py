@@ -41,12 +41,8 @@ import numpy as np
 import taichi as ti
 
 from . import terms
-from .errors import ConfigError
 from .passes import booked_work
-from .scene import KAPPA, LOG_B, log_law_crossing
-
-B_ROUGH = 8.5  # additive constant of the rough-wall log law u+ = ln(y/k_s)/kappa + 8.5 (Nikuradse 1933)
-Y_MIN = 0.25  # the wall law's distance is at least Y_MIN dx
+from .scene import B_ROUGH, KAPPA, LOG_B, Y_MIN, check_roughness, log_law_crossing
 NEWTON_STEPS = 8  # from the sublayer's edge the log-law iteration is monotone and converges in 4 to 5 steps
 # the reductions of the kernel: m v^n . a, m a^n . a, m v^{n-1} . a (the audit, passes.py), the streamwise
 # bed force sum m a_x [N], the number of particles that felt the stress, and the normalisation S
@@ -58,15 +54,6 @@ def spread_layers(h: float, dx: float) -> int:
     """The fluid layers (at (k + 1/2) dx) whose kernel support 2h reaches the bed's first layer (at -dx/2):
     (k + 1) dx < 2h, at least one."""
     return max(1, int(math.ceil(2.0 * h / dx - 1.0 - 1e-9)))
-
-
-def check_roughness(k_s, dx: float) -> float:
-    """k_s >= 0, small enough that the rough law's ln(y/k_s)/kappa + 8.5 > 0 at y = Y_MIN dx."""
-    top = Y_MIN * dx * math.exp(KAPPA * B_ROUGH)
-    if isinstance(k_s, bool) or not isinstance(k_s, (int, float)) or not (0.0 <= k_s < top):
-        raise ConfigError("scene.bed_roughness", k_s, f"a roughness k_s from 0 (smooth) to below {top:.4g} m "
-                          f"(the rough law needs y > k_s exp(-0.41 x 8.5) at y = {Y_MIN:g} dx)")
-    return float(k_s)
 
 
 # ---------------------------------------------------------------- numpy (channel-stats, tests)
