@@ -14,7 +14,7 @@ import pytest
 from app import cli
 from app.metrics import METRIC_COLUMNS
 from solver import scene
-from test_robustness import assert_same_metrics
+from conftest import assert_same_metrics
 
 ROOT = Path(__file__).resolve().parents[1]
 COARSE = ["--preset", "dambreak", "--dx", "0.0073", "--size", "320x200", "--quiet"]

@@ -7,7 +7,7 @@ import pytest
 from solver import Params, Simulation, scene
 from solver.scene import FLUID, WALL, WALL_SLIP, Scene, lattice
 from solver.simulation import LANES_MIN_FLUID
-from test_parallel import assert_same_on_1_and_2_threads
+from conftest import assert_same_on_1_and_2_threads
 
 SUMS = ("acc", "drho", "drho_diff", "grad_v_n", "xs")
 

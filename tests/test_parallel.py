@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import taichi as ti
 
+from conftest import assert_same_on_1_and_2_threads
 from solver import parallel
 
 CAP = 64 * parallel.CPU_BLOCK
@@ -60,22 +61,6 @@ for _ in range(10):
 s = sim.snapshot()
 np.savez(sys.argv[2], x=s.x, v=s.v, rho=s.rho, p=s.p)
 """
-
-
-def assert_same_on_1_and_2_threads(script: str, tmp_path) -> None:
-    """Run script (argv: threads, an .npz to write) in a process of its own on 1 and on 2 threads: the same
-    arrays, bit for bit."""
-    import subprocess
-    import sys
-    from pathlib import Path
-    root = Path(__file__).resolve().parents[1]
-    out = []
-    for threads in (1, 2):
-        f = tmp_path / f"t{threads}.npz"
-        subprocess.run([sys.executable, "-c", script, str(threads), str(f)], cwd=root, check=True, timeout=300)
-        out.append(np.load(f))
-    for k in out[0].files:
-        assert np.array_equal(out[0][k], out[1][k]), k
 
 
 @pytest.mark.slow

@@ -7,8 +7,6 @@ snapshots byte for byte. Disk-full and read-only cases run on a small tmpfs (ski
 allowed). Runs are the coarse dam break (800 fluid particles) to t = 0.04 s.
 """
 import contextlib
-import csv
-import io
 import json
 import os
 import shutil
@@ -24,6 +22,7 @@ import yaml
 import pytest
 
 from app import cli
+from conftest import assert_same_metrics
 from app.outdir import OutputFolder
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -49,21 +48,6 @@ def one_line(err: str) -> str:
 # the energy audit's works are sums over particles in parallel reductions, whose order Taichi's threads set:
 # equal to rounding, not bit for bit, on more than one thread (docs/what-happens-when.md)
 REDUCED_KEYS = ("state_works",)
-
-
-def assert_same_metrics(a: Path, b: Path) -> None:
-    """Two metrics.csv files: the same rows, every column bit for bit but the energy audit's (ENERGY_COLUMNS),
-    which agree to 1e-6 of the initial energy."""
-    from app.metrics import ENERGY_COLUMNS
-    ra = list(csv.DictReader(io.StringIO((a / "metrics.csv").read_text())))
-    rb = list(csv.DictReader(io.StringIO((b / "metrics.csv").read_text())))
-    assert len(ra) == len(rb) and ra and list(ra[0]) == list(rb[0])
-    scale = abs(float(ra[0]["total_energy"]))
-    for x, y in zip(ra, rb):
-        assert {k: v for k, v in x.items() if k not in ENERGY_COLUMNS} == \
-            {k: v for k, v in y.items() if k not in ENERGY_COLUMNS}
-        for k in ENERGY_COLUMNS:
-            assert abs(float(x[k]) - float(y[k])) <= 1e-6 * scale, (x["t"], k, x[k], y[k])
 
 
 def assert_same_run(a: Path, b: Path) -> None:
