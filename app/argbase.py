@@ -7,9 +7,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 
 from .exits import UsageError
-from .guards import cpu_count
 
 
 class Parser(argparse.ArgumentParser):
@@ -22,6 +22,10 @@ def _config_error(key, value, allowed):
     return ConfigError(key, value, allowed)
 
 
+
+
+def cpu_count() -> int:
+    return os.cpu_count() or 1
 
 
 def check_positive(key: str, value, allowed: str = "a number > 0", top: float | None = None):

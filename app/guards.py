@@ -97,15 +97,11 @@ def memory_available() -> float | None:
         return None
 
 
-def cpu_count() -> int:
-    return os.cpu_count() or 1
-
-
 def check_threads(key: str, n) -> None:
     """A thread count from 1 to the CPU count (None: all cores)."""
     if n is None:
         return
-    top = cpu_count()
+    top = os.cpu_count() or 1
     if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= top:
         raise ConfigError(key, n, f"a CPU thread count from 1 to {top} (the CPU count here), or null for all")
 

@@ -229,3 +229,11 @@ def test_vtk_series_and_its_pvd_collection(tmp_path):
         return
     reader = pv.get_reader(str(out / "particles.pvd"))
     assert list(reader.time_values) == [0.0, 0.1, 0.2]
+
+
+def test_the_command_line_module_imports_neither_taichi_nor_numpy():
+    """`sph-app` starts on light imports, so that a Ctrl-C in its first tenth of a second is still the one line
+    of exits.run_main, not a traceback from inside Taichi's or numpy's import (they load inside the run)."""
+    r = subprocess.run([sys.executable, "-c", "import app.cli, sys; print('taichi' in sys.modules, 'numpy' in sys.modules)"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and r.stdout.split() == ["False", "False"], r.stdout + r.stderr
