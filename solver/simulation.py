@@ -47,6 +47,7 @@ import numpy as np
 import taichi as ti
 
 from . import backend, eos, parallel, terms, wall_models, walls
+from .audit import WORKS, EnergyAudit  # noqa: F401  (WORKS: the audit's names, read by app.metrics)
 from . import wall_function as wfn
 from . import kernel as K
 from .errors import ConfigError, DivergenceError
@@ -54,7 +55,7 @@ from .grid import NeighbourGrid
 from .integrator import DT_COLLAPSE, RHO_ERROR_LIMIT, VERLET_EULER_EVERY, adaptive_dt
 from .lanes import LANES, LanePasses
 from .params import Params
-from .passes import (A_MAX, CHECKSUM, booked_work, DE_STORED, DE_STORED_XSPH, FORCE_SLOTS, N_IN_WALL, NEXT_SLOTS, RHO_COMP, N_OUT, N_STATS, NU_MAX, ONE_PASS,
+from .passes import (A_MAX, CHECKSUM, DE_STORED, DE_STORED_XSPH, FORCE_SLOTS, N_IN_WALL, NEXT_SLOTS, RHO_COMP, N_OUT, N_STATS, NU_MAX, ONE_PASS,
                      P_DELTA, P_DIVV, P_KGC, P_VISC, P_WALL, P_WALL_IE, P_XSPH, Q_DIVV, Q_KGC, Q_VISC, Q_WALL, R_DIVV, R_KGC,
                      R_VISC, R_WALL,
                      RHO_ERR, RHO_WALL_ERR, DISP2_MAX, N_WALLS_DONE,
@@ -85,8 +86,6 @@ SERIAL_LIGHT_MAX_FLUID = 20_000
 # (docs/results/performance.md)
 SPREAD_MIN_FLUID = 2_000
 MAX_LOST_FRACTION = 1e-3  # default share of the fluid that may be lost before a run counts as diverged
-# the energy audit's works (physics.md 3.4.2); wall_stress: the log-law bed's (solver/wall_function.py)
-WORKS = ("viscous", "div_v", "walls", "delta_sph", "xsph", "lost", "wall_stress", "kernel_correction")
 
 
 @dataclass
@@ -320,7 +319,7 @@ class Simulation(LanePasses):
         self.grad_valid = True  # False after a Verlet step that skipped grad v (sph, xsph): recomputed when needed
         self.rho_comp = 0.0  # max (rho/rho0 - 1) of the fluid in the current state: the local sound speed
         self.rho_comp_walls = 0.0  # the same of the dbc walls (rho_w >= rho0)
-        self.works = {k: 0.0 for k in WORKS}  # the energy audit's cumulative works [J] (physics.md 3.4.2)
+        self.audit = EnergyAudit()  # the energy audit's cumulative works [J] (physics.md 3.4.2; solver/audit.py)
         self.lost = []  # records of the particles taken out: t, step, id, position, velocity, reason
         self._lost_ids = set()
         self.n_in_wall = 0  # fluid particles inside a wall's solid region after the last step
@@ -329,6 +328,15 @@ class Simulation(LanePasses):
                    np.arange(N, dtype=np.int32), None)
         self.energy0 = None
         self.energy0 = self._energy_terms()["total"]
+
+    @property
+    def works(self) -> dict:
+        """The energy audit's cumulative works [J] by name (audit.WORKS)."""
+        return self.audit.works
+
+    @works.setter
+    def works(self, value: dict) -> None:
+        self.audit.works = value
 
     def choose_passes(self) -> None:
         """The step's pair passes: over lanes of particles where self.lanes (by default 2D on the CPU, from
@@ -1093,18 +1101,39 @@ class Simulation(LanePasses):
 
     # ------------------------------------------------------------ stepping
     def step(self, dt_max=None) -> float:
-        """Advance one step (at most dt_max long); returns dt. Raises DivergenceError."""
+        """Advance one step (at most dt_max long); returns dt. Raises DivergenceError. One line a phase
+        (physics.md 3.7); the module's docstring names the kernels of each."""
         t_start = time.perf_counter()
         first = self.step_count == 0 and self.compile_time == 0.0
         c = self._coefficients()
+        self._forces_phase(c)  # nu_t, T; a^n (Verlet: also D^n, grad v^n, XSPH, delta-SPH); the bed's stress
+        dt, dt_cfl = self._time_step(c, dt_max)  # the CFL step; a and v finite, dt not collapsed
+        leapfrog, span, weight = self._leapfrog(c, dt)
+        kick = self.audit.kick(self.stats, weight, leapfrog)  # the force pass's powers, before the update
+        self._update_phase(c, dt, span, leapfrog)  # v, rho, r of step n+1 into the *_n buffers
+        self._check(dt)  # the new state's divergence checks; on failure step n is still in place
+        self._sort_and_walls(c, dt)  # cell order, p = EOS(rho), the walls' state for step n+1
+        self.audit.book(self.stats, kick, weight, dt, leapfrog, self.params.kernel_correction, self._xsph_on(),
+                        self.wall_fn)
+        self._close_step(dt, dt_cfl)  # the counts, the clock, the lost particles
+        if first:
+            self.compile_time = time.perf_counter() - t_start
+        return dt
+
+    def _forces_phase(self, c):
+        """The pre-pass (nu_t, T of the SPS stress) and the force pass; the log-law bed's stress added to acc."""
         if c["use_sps"] and not self.grad_valid:
             self._refresh_grad()
-        st = self.stats
         self._timed("prepass", self._prepass, c["cs_delta2"], c["use_sps"])
         self._timed("forces", self._forces_pass, c["nu_m"], c["use_sps"], c["div_v"], c["eps_xsph"], c["delta_coeff"],
-                    c["one_pass"], st)
+                    c["one_pass"], self.stats)
         if self.wall_fn is not None:  # the log-law bed's stress, added to acc (solver/wall_function.py)
             self._timed("forces", self.wall_fn.apply, self)
+
+    def _time_step(self, c, dt_max):
+        """(dt, dt_cfl): the adaptive step of physics.md 3.7 from the force pass's maxima, or dt_fixed, at most
+        dt_max; DivergenceError where max |a| or max |v| is not finite or dt_cfl collapsed."""
+        st = self.stats
         a_max, v_max = float(st[A_MAX]), float(st[V_MAX])
         nu_max = c["nu_m"] + float(st[NU_MAX])
         for name, val in (("max |a|", a_max), ("max |v|", v_max)):
@@ -1122,45 +1151,44 @@ class Simulation(LanePasses):
         dt = self.params.dt_fixed if self.params.dt_fixed is not None else dt_cfl
         if dt_max is not None:
             dt = min(dt, dt_max)
-        # each term's share of the kick's kinetic energy change (passes.py), over `weight` seconds of its rate: an
-        # Euler kick (symplectic, Verlet's Euler steps) changes it by dt m a_k . (v^n + dt a / 2); a leapfrog step
-        # by span m a_k . (v^{n-1} + span a / 2) on one of its two chains, of which the step books half
-        # (span = dt_{n-1} + dt_n: the mean kinetic energy of the two chains is then booked exactly)
+        return dt, dt_cfl
+
+    def _leapfrog(self, c, dt):
+        """(leapfrog, span, weight): whether this is a Verlet leapfrog step (not one of its Euler steps), its span
+        dt_{n-1} + dt_n, and the seconds of a rate the audit books it for: an Euler kick changes the kinetic
+        energy by dt m a_k . (v^n + dt a / 2); a leapfrog step by span m a_k . (v^{n-1} + span a / 2) on one of
+        its two chains, of which the step books half (the mean kinetic energy of the two chains is then booked
+        exactly; physics.md 3.4.2)."""
         leapfrog = bool(c["one_pass"]) and self.verlet_steps % VERLET_EULER_EVERY != 0
         span = self.dt + dt
-        weight = 0.5 * span if leapfrog else dt
-        works = tuple(booked_work(weight, leapfrog, float(st[p]), float(st[r]), float(st[q]))
-                      for p, r, q in ((P_VISC, R_VISC, Q_VISC), (P_DIVV, R_DIVV, Q_DIVV), (P_WALL, R_WALL, Q_WALL),
-                                      (P_KGC, R_KGC, Q_KGC)))
+        return leapfrog, span, 0.5 * span if leapfrog else dt
+
+    def _update_phase(self, c, dt, span, leapfrog):
+        """Verlet: the per-particle advance (an Euler step every VERLET_EULER_EVERY); symplectic: the update pass."""
         if c["one_pass"]:
             euler = not leapfrog
             self._timed("update", self._advance_verlet, dt, span, c["eps_xsph"], 1 if euler else 0,
-                        1 if c["one_pass"] & WITH_DELTA else 0, st)
+                        1 if c["one_pass"] & WITH_DELTA else 0, self.stats)
             self.verlet_steps = 1 if euler else self.verlet_steps + 1
             self.grad_valid = bool(c["one_pass"] & WITH_GRAD)
         else:
-            self._timed("update", self._update_pass, dt, c["eps_xsph"], c["delta_coeff"], st)
+            self._timed("update", self._update_pass, dt, c["eps_xsph"], c["delta_coeff"], self.stats)
             self.verlet_steps = 0  # a later switch to Verlet starts with an Euler step
             self.grad_valid = True
-        self._check(dt)
+
+    def _sort_and_walls(self, c, dt):
+        """The sort of step n+1 and the walls' pass over it; the walls' compression for the next time step."""
         # the fluid's largest displacement in this step, for the walls' pass: measured by the updates over
         # particles (_write_next), not by the lane update
         measured = bool(c["one_pass"]) or self._disp_measured
-        disp = math.sqrt(max(float(st[DISP2_MAX]), 0.0)) if measured else -1.0
+        disp = math.sqrt(max(float(self.stats[DISP2_MAX]), 0.0)) if measured else -1.0
         self._timed("sort", self._sort)
         self._timed("walls", self._walls, dt, False, disp)
-        de_stored, self.rho_comp_walls = float(st[DE_STORED]), float(st[RHO_WALL_ERR])  # dbc walls: rho_w >= rho0
-        de_stored_xsph = float(st[DE_STORED_XSPH]) if self._xsph_on() else 0.0
-        w = self.works
-        w["viscous"] += works[0]
-        w["div_v"] += works[1]
-        w["walls"] += works[2] + weight * float(st[P_WALL_IE]) + de_stored
-        w["delta_sph"] += weight * float(st[P_DELTA])
-        if self.params.kernel_correction:
-            w["kernel_correction"] += works[3]
-        w["xsph"] += dt * float(st[P_XSPH]) + de_stored_xsph  # the positions move by dt
-        if self.wall_fn is not None:
-            w["wall_stress"] += self.wall_fn.work(weight, leapfrog)
+        self.rho_comp_walls = float(self.stats[RHO_WALL_ERR])  # the walls' largest compression (3.7)
+
+    def _close_step(self, dt, dt_cfl):
+        """The fluid's compression, the wall counts, the clock and the particles that left the domain."""
+        st = self.stats
         self.rho_comp = float(st[RHO_COMP])
         self.n_in_wall = int(st[N_IN_WALL])
         self.max_wall_depth = max(self.max_wall_depth, float(st[WALL_DEPTH]))
@@ -1169,9 +1197,6 @@ class Simulation(LanePasses):
         self.dt, self.dt_cfl = dt, dt_cfl
         if st[N_OUT] > 0:
             self._take_out_lost()
-        if first:
-            self.compile_time = time.perf_counter() - t_start
-        return dt
 
     def advance_to(self, t_target: float, callback=None) -> int:
         """Step until t reaches t_target exactly (the last step is shortened); returns the steps taken."""
