@@ -138,14 +138,19 @@ class SignalGuard:
             raise exits.Interrupted(self.signum)
 
 
-def advance(sim, t_target: float, guard: SignalGuard | None = None, progress=None, on_step=None) -> int:
-    """sim.advance_to(t_target), with a progress bar, an after-step hook and the interrupt check."""
+def advance(sim, t_target: float, guard: SignalGuard | None = None, progress=None, on_step=None,
+            check_at_target: bool = True) -> int:
+    """sim.advance_to(t_target), with a progress bar, an after-step hook and the interrupt check after each step;
+    check_at_target=False leaves out the check after the step that reaches t_target, so that the caller writes
+    that time's outputs first and checks then (Run.run: a run interrupted there resumes with them written)."""
+    end = t_target - 1e-12 * max(1.0, t_target)  # Simulation.advance_to's
+
     def callback(s):
         if progress is not None:
             progress.update(s.t, s.step_count)
         if on_step is not None:
             on_step(s)
-        if guard is not None:
+        if guard is not None and (check_at_target or s.t < end):
             guard.check()
 
     return sim.advance_to(t_target, callback=callback)
@@ -477,7 +482,8 @@ class Run:
                              snap_times[j] if j < len(snap_times) else math.inf)
                 t0 = time.perf_counter()
                 try:
-                    advance(sim, t_next, guard, progress, self._probe_step if self.probes is not None else None)
+                    advance(sim, t_next, guard, progress, self._probe_step if self.probes is not None else None,
+                            check_at_target=False)
                 finally:
                     self.step_wall += time.perf_counter() - t0
                 self._warn_lost(progress)
@@ -490,6 +496,8 @@ class Run:
                     self.snapshots += 1
                     self.record("running", queued=True)  # a run killed outright still says how far it got
                     j += 1
+                if guard is not None:
+                    guard.check()  # after t_next's outputs: an interrupted run resumes past them, none missing
         except DivergenceError as e:
             progress.close()
             return self._stop_diverged(e)

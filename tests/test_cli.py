@@ -237,3 +237,26 @@ def test_the_command_line_module_imports_neither_taichi_nor_numpy():
     r = subprocess.run([sys.executable, "-c", "import app.cli, sys; print('taichi' in sys.modules, 'numpy' in sys.modules)"],
                        cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and r.stdout.split() == ["False", "False"], r.stdout + r.stderr
+
+
+def test_a_run_checks_for_an_interrupt_after_an_output_times_files_not_before():
+    """driver.advance with check_at_target=False leaves out the interrupt check after the step that reaches the
+    target time, so that Run writes that time's frame and snapshot first and checks then: a run interrupted by
+    a signal during the step onto an output time no longer resumes with that frame missing."""
+    from app import driver
+    from solver import Params, Simulation, scene
+
+    class Guard:
+        def __init__(self, sim):
+            self.sim, self.times = sim, []
+
+        def check(self):
+            self.times.append(self.sim.t)
+
+    sim = Simulation(scene.dam_break(0.0146), Params(method="sph"))
+    for at_target in (True, False):
+        g = Guard(sim)
+        t1 = sim.t + 5e-4
+        driver.advance(sim, t1, g, check_at_target=at_target)
+        assert len(g.times) >= 2 and all(t < t1 for t in g.times[:-1])
+        assert (g.times[-1] == sim.t) is at_target  # the step onto t1: checked only with check_at_target
