@@ -48,11 +48,11 @@ import numpy as np
 
 from solver.errors import ConfigError
 
-from . import exits, guards, schedule
+from . import exits, schedule
 from .argbase import Parser, check_positive, cpu_count
 from .colours import METHOD_COLOURS, pyplot, run_label
 from .fileio import atomic_write_text, json_text, save_figure
-from .outdir import OutputFolder
+from .validate_runs import collect, prepare, runs
 
 DEFAULT_METHODS = ("sph", "xsph", "present")
 DEFAULT_DXS = (0.00365,)
@@ -244,7 +244,7 @@ def run_validation(methods=DEFAULT_METHODS, dxs=DEFAULT_DXS, out_dir="validation
     if sample_dt > t_end:
         raise ConfigError("--sample-dt", sample_dt, f"at most --t-end = {t_end} s")
     sample_times(t_end, sample_dt)
-    cfgs, folder = prepare(preset, methods, dxs, overrides, out_dir, OUTPUTS)
+    cfgs, folder = prepare(preset, methods, dxs, overrides, out_dir, OUTPUTS, _run_config)
     out = folder.path
     results = {"preset": preset, "methods": list(methods), "dxs": list(dxs), "t_end": t_end,
                "sample_dt": sample_dt, "overrides": [_ov_text(o) for o in overrides],
@@ -263,84 +263,9 @@ def run_validation(methods=DEFAULT_METHODS, dxs=DEFAULT_DXS, out_dir="validation
                 f"{rec['max_closure_pct']:.2f} %, walls {rec['max_walls_pct']:.2f} % of E0, "
                 f"{rec['n_lost']} lost, {rec['n_in_wall_max']} in walls")
 
-    collect(folder, overwrite, results, _runs(cfgs, t_end, sample_dt, jobs, guard, quiet), len(cfgs), write_outputs, line,
-            quiet, each=lambda i, rec: _write_panel_images(out, rec, finest=(cfgs[i][1] == min(dxs))))
+    collect(folder, overwrite, results, runs(cfgs, t_end, sample_dt, jobs, guard, quiet, _run_child), len(cfgs),
+            write_outputs, line, quiet, each=lambda i, rec: _write_panel_images(out, rec, finest=(cfgs[i][1] == min(dxs))))
     return results
-
-
-def prepare(preset, methods, dxs, overrides, out_dir, outputs):
-    """Every run's configuration (method, dx, config), each checked and its resources guarded before any
-    runs, and the output folder (OutputFolder of the validation's file names `outputs`)."""
-    cfgs = [(m, dx, _run_config(preset, m, dx, overrides)) for dx in dxs for m in methods]  # all checked first
-    for m, _, cfg in cfgs:
-        cfg["_label"] = m
-    for _, _, cfg in cfgs:
-        guards.check_resources(cfg)
-    return cfgs, OutputFolder(out_dir, "--out", outputs)
-
-
-def collect(folder, overwrite: bool, results: dict, runs, n: int, write, line, quiet: bool, each=None) -> None:
-    """The run records of `runs` ((index, record) as they finish) into results["runs"] in the order of the
-    command line, under the output folder's lock (a folder holding another validation needs overwrite): the
-    machine and date stamped, the folder's old outputs removed before the first is written, each(i, record)
-    for its own files, write(folder.path, results) after each, and line(i, record) on stderr unless quiet
-    (the validations of validate.py and validate_pressure.py)."""
-    from .driver import machine
-    results["machine"], results["date"] = machine(), time.strftime("%Y-%m-%d")
-    with folder.locked():
-        folder.require_empty(overwrite, "--overwrite replaces a validation")
-        done = {}
-        for i, rec in runs:
-            if not done:
-                folder.remove(folder.ours())
-            if each is not None:
-                each(i, rec)
-            done[i] = rec
-            results["runs"] = [done[k] for k in sorted(done)]
-            write(folder.path, results)
-            if not quiet:
-                extra = f"; {rec['message']}" if rec["status"] != "completed" else ""
-                print(f"validate: [{i + 1}/{n}] {line(i, rec)}{extra}", file=sys.stderr, flush=True)
-
-
-def _runs(cfgs, t_end, sample_dt, jobs, guard, quiet, child=None):
-    """(index, run record with its panel image) of every configuration, as they finish: one after the other
-    here (jobs = 1), or in `jobs` processes of their own, each with CPU count / jobs threads unless the
-    configuration sets run.threads. child(cfg, t_end, sample_dt, guard=None): the record of one run, a
-    module-level function (default _run_child: run_one and its panels)."""
-    child = _run_child if child is None else child
-    if jobs == 1:
-        for i, (m, dx, cfg) in enumerate(cfgs):
-            if not quiet:
-                print(f"validate: [{i + 1}/{len(cfgs)}] {m} dx = {dx:g} m ...", file=sys.stderr, flush=True)
-            yield i, child(cfg, t_end, sample_dt, guard=guard)
-        return
-    import concurrent.futures as cf
-    import multiprocessing as mp
-    import os
-    threads = max(1, (os.cpu_count() or 1) // jobs)
-    with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
-        futures = {}
-        for i, (m, dx, cfg) in enumerate(cfgs):
-            if cfg["run"]["threads"] is None:
-                cfg = {**cfg, "run": {**cfg["run"], "threads": threads}}
-            futures[pool.submit(child, cfg, t_end, sample_dt)] = i
-        if not quiet:
-            print(f"validate: {len(cfgs)} runs in {jobs} processes", file=sys.stderr, flush=True)
-        pending = set(futures)
-        try:
-            while pending:
-                finished, pending = cf.wait(pending, timeout=1.0, return_when=cf.FIRST_COMPLETED)
-                for f in finished:
-                    yield futures[f], f.result()
-                if guard is not None:
-                    guard.check()
-        except BaseException:
-            for f in pending:
-                f.cancel()
-            for p in list(getattr(pool, "_processes", {}).values()):
-                p.terminate()
-            raise
 
 
 def _run_child(cfg, t_end, sample_dt, guard=None):

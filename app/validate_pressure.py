@@ -46,8 +46,9 @@ from . import schedule
 from .argbase import check_positive
 from .colours import pyplot
 from .fileio import atomic_write_text, json_text, save_figure
-from .validate import (_check_dxs, _check_methods, _colour, _f3, _fmt, _ov_text, _runs, _status_note, _styles, collect,
-                       energy_summary, prepare)
+from .validate import (_check_dxs, _check_methods, _colour, _f3, _fmt, _ov_text, _run_config, _status_note, _styles,
+                       energy_summary)
+from .validate_runs import collect, prepare, runs
 
 PRESET = "dambreak_pressure"
 PRESETS = (PRESET,)  # the presets `sph-app validate` runs this validation for
@@ -220,7 +221,7 @@ def run_validation(methods=DEFAULT_METHODS, dxs=None, out_dir="validation", t_en
     if sample_dt > t_end:
         raise ConfigError("--sample-dt", sample_dt, f"at most --t-end = {t_end:g} s")
     schedule.output_times(t_end, sample_dt, "--sample-dt", schedule.MAX_SAMPLES)
-    cfgs, folder = prepare(preset, methods, dxs, overrides, out_dir, OUTPUTS)
+    cfgs, folder = prepare(preset, methods, dxs, overrides, out_dir, OUTPUTS, _run_config)
     results = {"preset": preset, "methods": list(methods), "dxs": list(dxs), "t_end": t_end,
                "t_star_end": t_end * math.sqrt(base["physics"]["g"] / base["scene"]["column_height"]),
                "sample_dt": sample_dt, "gap_dt": GAP_DT, "overrides": [_ov_text(o) for o in overrides],
@@ -240,7 +241,7 @@ def run_validation(methods=DEFAULT_METHODS, dxs=None, out_dir="validation", t_en
                 f"wall {_f3(rec['gap_far'])} dx; energy closure {rec['max_closure_pct']:.2f} %, walls "
                 f"{rec['max_walls_pct']:.2f} % of E0, {rec['n_lost']} lost, {rec['n_in_wall_max']} in walls")
 
-    collect(folder, overwrite, results, _runs(cfgs, t_end, sample_dt, jobs, guard, quiet, child=_run_child), len(cfgs),
+    collect(folder, overwrite, results, runs(cfgs, t_end, sample_dt, jobs, guard, quiet, _run_child), len(cfgs),
             write_outputs, line, quiet)
     return results
 
