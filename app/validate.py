@@ -52,7 +52,7 @@ from . import exits, schedule
 from .argbase import Parser, check_positive, cpu_count
 from .colours import METHOD_COLOURS, pyplot, run_label
 from .fileio import atomic_write_text, json_text, save_figure
-from .validate_runs import collect, prepare, runs
+from .validate_runs import collect, command, overridden, prepare, runs
 
 DEFAULT_METHODS = ("sph", "xsph", "present")
 DEFAULT_DXS = (0.00365,)
@@ -247,13 +247,12 @@ def run_validation(methods=DEFAULT_METHODS, dxs=DEFAULT_DXS, out_dir="validation
     cfgs, folder = prepare(preset, methods, dxs, overrides, out_dir, OUTPUTS, _run_config)
     out = folder.path
     results = {"preset": preset, "methods": list(methods), "dxs": list(dxs), "t_end": t_end,
-               "sample_dt": sample_dt, "overrides": [_ov_text(o) for o in overrides],
+               "sample_dt": sample_dt, "overrides": [overridden(o) for o in overrides],
                "snapshot_times": [s for s in SNAPSHOT_TIMES if s <= t_end + schedule.tolerance(t_end)], "runs": []}
     from .reference import CITATION
     results["experiment"] = CITATION
-    results["command"] = "sph-app validate " + " ".join(
-        [preset] + [f"--dx {d:g}" for d in dxs] + [f"--t-end {t_end:g}", f"--methods {','.join(methods)}"]
-        + [f"--set {_ov_text(o)}" for o in overrides] + [f"--out {out_dir}"])
+    results["command"] = command(preset, dxs, methods, overrides, out_dir, [f"--t-end {t_end:g}"])
+
     def line(i, rec):
         m, dx = cfgs[i][0], cfgs[i][1]
         return (f"{m} dx = {dx:g} m, {rec['n_fluid']} fluid: {rec['status']} "
@@ -278,10 +277,6 @@ def _finish(rec: dict, t_end: float) -> dict:
     rec["_panel"] = render_panels(rec, t_end)
     rec.pop("_snaps"), rec.pop("_scene"), rec.pop("_render")
     return rec
-
-
-def _ov_text(o) -> str:
-    return o if isinstance(o, str) else f"{'.'.join(o[0])}={o[1]}"
 
 
 def _check_methods(methods) -> tuple:

@@ -46,9 +46,9 @@ from . import schedule
 from .argbase import check_positive
 from .colours import pyplot
 from .fileio import atomic_write_text, json_text, save_figure
-from .validate import (_check_dxs, _check_methods, _colour, _f3, _fmt, _ov_text, _run_config, _status_note, _styles,
+from .validate import (_check_dxs, _check_methods, _colour, _f3, _fmt, _run_config, _status_note, _styles,
                        energy_summary)
-from .validate_runs import collect, prepare, runs
+from .validate_runs import collect, command, overridden, prepare, runs
 
 PRESET = "dambreak_pressure"
 PRESETS = (PRESET,)  # the presets `sph-app validate` runs this validation for
@@ -224,13 +224,13 @@ def run_validation(methods=DEFAULT_METHODS, dxs=None, out_dir="validation", t_en
     cfgs, folder = prepare(preset, methods, dxs, overrides, out_dir, OUTPUTS, _run_config)
     results = {"preset": preset, "methods": list(methods), "dxs": list(dxs), "t_end": t_end,
                "t_star_end": t_end * math.sqrt(base["physics"]["g"] / base["scene"]["column_height"]),
-               "sample_dt": sample_dt, "gap_dt": GAP_DT, "overrides": [_ov_text(o) for o in overrides],
+               "sample_dt": sample_dt, "gap_dt": GAP_DT, "overrides": [overridden(o) for o in overrides],
                "experiment": BUCHNER_CITATION, "reference": MARRONE_CITATION, "references": reference_rows(),
                "runs": []}
-    results["command"] = "sph-app validate " + " ".join(
-        [preset] + [f"--dx {d:g}" for d in dxs] + ([f"--t-end {t_end:g}"] if given_t_end else [])
-        + ([f"--sample-dt {sample_dt:g}"] if sample_dt != PROBE_DT else []) + [f"--methods {','.join(methods)}"]
-        + [f"--set {_ov_text(o)}" for o in overrides] + [f"--out {out_dir}"])
+    results["command"] = command(preset, dxs, methods, overrides, out_dir,
+                                 ([f"--t-end {t_end:g}"] if given_t_end else [])
+                                 + ([f"--sample-dt {sample_dt:g}"] if sample_dt != PROBE_DT else []))
+
     def line(i, rec):
         m, dx = cfgs[i][0], cfgs[i][1]
         return (f"{m} dx = {dx:g} m (H/{rec['H_over_dx']:.0f}), "

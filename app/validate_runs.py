@@ -10,6 +10,19 @@ from . import guards
 from .outdir import OutputFolder
 
 
+def overridden(o) -> str:
+    """A --set override as typed: SECTION.KEY=VALUE."""
+    return o if isinstance(o, str) else f"{'.'.join(o[0])}={o[1]}"
+
+
+def command(preset: str, dxs, methods, overrides, out_dir, options=()) -> str:
+    """The command line that makes a validation again: the preset, its --dx, `options` (the flags a caller
+    states), --methods, every --set and --out."""
+    return "sph-app validate " + " ".join(
+        [preset] + [f"--dx {d:g}" for d in dxs] + list(options) + [f"--methods {','.join(methods)}"]
+        + [f"--set {overridden(o)}" for o in overrides] + [f"--out {out_dir}"])
+
+
 def prepare(preset, methods, dxs, overrides, out_dir, outputs, config_of):
     """Every run's configuration (method, dx, config_of(preset, method, dx, overrides)), each checked and its
     resources guarded before any runs, and the output folder (OutputFolder of the file names `outputs`)."""
