@@ -242,17 +242,26 @@ def test_3d_preset_side_views(tmp_path):
 
 
 def test_the_configurations_probes_are_in_compare_json(tmp_path):
-    """compare --preset dambreak_pressure: each method's P1 (solver.probes) at every output time, t = 0 first,
-    in compare.json; the same values whether the methods share one Simulation or have one each."""
+    """compare with a configuration's probes: each method's values at every output time, t = 0 first, in
+    compare.json; at t = 0 a load sensor on the wall behind the column reads the hydrostatic rho0 g (H - y),
+    one on the far wall (dry) 0; the same values whether the methods share one Simulation or have one each."""
+    import yaml
+    cfg = yaml.safe_load((ROOT / "presets" / "dambreak_pressure.yaml").read_text())
+    cfg["probes"].append({"name": "PL", "kind": "pressure", "at": [0.0, 0.3]})
+    conf = tmp_path / "c.yaml"
+    conf.write_text(yaml.safe_dump(cfg))
     recs = []
     for mode in ("shared", "per-method"):
         d = tmp_path / mode
-        rc = main_compare(["--preset", "dambreak_pressure", "--dx", "0.06", "--t-end", "0.1", "--frame-interval",
-                           "0.05", "--size", "320x160", "--methods", "sph,present", "--kernels", mode,
+        rc = main_compare(["--config", str(conf), "--dx", "0.06", "--t-end", "0.1", "--frame-interval", "0.05",
+                           "--size", "320x160", "--methods", "sph,present", "--kernels", mode,
                            "--video", str(d / "c.mp4")])
         assert rc == 0
         recs.append(_json(d / "compare.json"))
+    H = 0.6  # the preset's column: 10 particles of 0.06 m
     for run in recs[0]["runs"]:
-        assert run["probes"]["t"] == pytest.approx([0.0, 0.05, 0.1]) and len(run["probes"]["P1"]) == 3
-        assert run["probes"]["P1"][0] == 0.0  # the column has not reached the far wall
+        pr = run["probes"]
+        assert pr["t"] == pytest.approx([0.0, 0.05, 0.1]) and len(pr["P1"]) == len(pr["PL"]) == 3
+        assert pr["P1"][0] == 0.0  # the column has not reached the far wall
+        assert pr["PL"][0] == pytest.approx(1000.0 * 9.81 * (H - 0.3), rel=0.05)
     assert [r["probes"] for r in recs[0]["runs"]] == [r["probes"] for r in recs[1]["runs"]]
