@@ -1,11 +1,17 @@
-"""The energy audit of physics.md 3.4.2: the cumulative works of the non-conservative ingredients, booked every
-step from the powers the passes sum next to the terms (the slots of passes.py).
+"""The energy audit of physics.md 3.4.2: the cumulative works of the non-conservative ingredients, and of the
+symplectic scheme's time integrator, booked every step from the powers the passes sum next to the terms (the
+slots of passes.py).
 
 A step books, with `weight` the seconds of a rate it stands for (dt for an Euler kick; half the leapfrog's span
 dt_{n-1} + dt_n for a Verlet step, whose two interleaved chains alternate):
 
     viscous, div_v, walls' force, kernel_correction   passes.booked_work of their P, R and Q slots (the kick's
                                                       exact kinetic-energy change, physics.md 3.4.2)
+    integrator  symplectic Euler's steps only: dt m a_p . (v^n + dt a / 2) of the pressure force between fluid
+                particles + dt m (p/rho^2) D_f of continuity between fluid particles (the trapezoid rule): the
+                two cancel in time-continuous form, so their sum is the energy the scheme's discrete exchange
+                creates or destroys. The Verlet scheme's two chains give its exchange error no share per step:
+                it stays in the closure (second order in dt)
     walls      + weight m (p/rho^2) (drho/dt)_walls   (their share of the fluid's internal energy)
                + the change of the energy stored in the walls' own density (DE_STORED, wall_models.py)
     delta_sph  weight m (p/rho^2) (drho/dt)_diffusion
@@ -14,11 +20,12 @@ dt_{n-1} + dt_n for a Verlet step, whose two interleaved chains alternate):
 
 `lost` is booked where a particle leaves (Simulation._take_out_lost).
 """
-from .passes import (DE_STORED, DE_STORED_XSPH, P_DELTA, P_DIVV, P_KGC, P_VISC, P_WALL, P_WALL_IE, P_XSPH, Q_DIVV,
-                     Q_KGC, Q_VISC, Q_WALL, R_DIVV, R_KGC, R_VISC, R_WALL, booked_work)
+from .passes import (DE_STORED, DE_STORED_XSPH, P_DELTA, P_DIVV, P_KGC, P_PRES, P_PRES_IE, P_VISC, P_WALL, P_WALL_IE,
+                     P_XSPH, Q_DIVV, Q_KGC, Q_PRES, Q_VISC, Q_WALL, R_DIVV, R_KGC, R_VISC, R_WALL, booked_work)
 
 # the energy audit's works (physics.md 3.4.2); wall_stress: the log-law bed's (solver/wall_function.py)
-WORKS = ("viscous", "div_v", "walls", "delta_sph", "xsph", "lost", "wall_stress", "kernel_correction")
+# integrator: the time integrator's share of the pressure-continuity exchange between fluid particles
+WORKS = ("viscous", "div_v", "walls", "delta_sph", "xsph", "lost", "wall_stress", "kernel_correction", "integrator")
 # the kick's works from the force pass's slots (m a_k . v^n, m a_k . v^{n-1}, m a_k . a), in this order
 KICK_SLOTS = ((P_VISC, R_VISC, Q_VISC), (P_DIVV, R_DIVV, Q_DIVV), (P_WALL, R_WALL, Q_WALL), (P_KGC, R_KGC, Q_KGC))
 
@@ -31,14 +38,14 @@ class EnergyAudit:
 
     @staticmethod
     def kick(stats, weight: float, leapfrog: bool) -> tuple:
-        """The step's kick works of viscous, div_v, the walls' force and the kernel correction, from the force
-        pass's slots: taken before the update pass, which writes other slots of the same array."""
+        """The step's kick works of viscous, div_v, the walls' force and the kernel correction (KICK_SLOTS)."""
         return tuple(booked_work(weight, leapfrog, float(stats[p]), float(stats[r]), float(stats[q]))
                      for p, r, q in KICK_SLOTS)
 
     def book(self, stats, kick: tuple, weight: float, dt: float, leapfrog: bool, kernel_correction: bool,
-             xsph_on: bool, wall_fn=None) -> None:
-        """A step's works into the totals, once the walls' pass has written the stored energy's change."""
+             xsph_on: bool, wall_fn=None, symplectic: bool = False) -> None:
+        """A step's works into the totals, once the walls' pass has written the stored energy's change.
+        symplectic: the step was symplectic Euler, whose kick's exchange error is the work 'integrator'."""
         de_stored = float(stats[DE_STORED])
         de_stored_xsph = float(stats[DE_STORED_XSPH]) if xsph_on else 0.0
         w = self.works
@@ -49,5 +56,8 @@ class EnergyAudit:
         if kernel_correction:
             w["kernel_correction"] += kick[3]
         w["xsph"] += dt * float(stats[P_XSPH]) + de_stored_xsph  # the positions move by dt
+        if symplectic:  # its kick's exchange between fluid particles (the update pass)
+            w["integrator"] += booked_work(dt, False, float(stats[P_PRES]), 0.0, float(stats[Q_PRES])) \
+                + dt * float(stats[P_PRES_IE])
         if wall_fn is not None:
             w["wall_stress"] += wall_fn.work(weight, leapfrog)

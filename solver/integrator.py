@@ -17,9 +17,14 @@ per-particle kernel advances
     r^{n+1}   = r^n + dt (v^n + XSPH) + dt^2 a^n / 2
 
 (span is 2 dt while the step does not change; a step shortened to land on an output time keeps its chain
-consistent) with the Euler step v^{n+1} = v^n + dt a^n, rho^{n+1} = rho^n + dt D^n every
-VERLET_EULER_EVERY steps (and at the first step, or after a switch) to keep the
-two interleaved solutions together.
+consistent) with an Euler step every VERLET_EULER_EVERY steps (and at the first step, or after a switch) to
+keep the two interleaved solutions together. The Euler step is symplectic Euler in v and rho, the density from
+the new velocity (the update pass, as the symplectic scheme's), the positions as the leapfrog steps move them:
+
+    v^{n+1} = v^n + dt a^n,   rho^{n+1} = rho^n + dt D(r^n, v^{n+1}),   r^{n+1} = r^n + dt (v^n + XSPH) + dt^2 a^n / 2
+
+DualSPHysics' forward Euler there, rho^{n+1} = rho^n + dt D(r^n, v^n), multiplies the energy of each acoustic
+mode by 1 + (omega dt)^2 at every Euler step (physics.md 3.7).
 
 The delta-SPH diffusion D_diff (physics.md 4.2) is not leapfrogged: the
 leapfrog of a diffusion term is unconditionally unstable (a periodic box at

@@ -9,10 +9,11 @@ import taichi as ti
 
 from . import eos, parallel, scheme, terms
 from . import kernel as K
-from .passes import (A_MAX, CHECKSUM, DISP2_MAX, FORCE_SLOTS, KICK_POWERS, LEAPFROG_POWERS, NEXT_SLOTS, NU_MAX,
-                     N_IN_WALL, N_OUT, ONE_PASS, P_DELTA, P_DIVV, P_KGC, P_VISC, P_WALL, P_WALL_IE, P_XSPH, Q_DIVV,
-                     Q_KGC, Q_VISC, Q_WALL, RHO_COMP, RHO_ERR, R_DIVV, R_KGC, R_VISC, R_WALL, UPDATE_POWERS, V_MAX,
-                     WALL_DEPTH, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_KGC, WITH_SPS, WITH_XSPH)
+from .passes import (A_MAX, CHECKSUM, DISP2_MAX, EXCHANGE_POWERS, FORCE_SLOTS, KICK_POWERS, LEAPFROG_POWERS, NEXT_SLOTS, NU_MAX,
+                     N_IN_WALL, N_OUT, ONE_PASS, P_DELTA, P_DIVV, P_KGC, P_PRES, P_PRES_IE, P_VISC, P_WALL, P_WALL_IE,
+                     P_XSPH, Q_DIVV, Q_KGC, Q_PRES, Q_VISC, Q_WALL, RHO_COMP, RHO_ERR, R_DIVV, R_KGC, R_VISC,
+                     R_WALL, UPDATE_POWERS, V_MAX,
+                     VERLET_EULER, WALL_DEPTH, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_KGC, WITH_SPS, WITH_XSPH)
 from .scene import WALL, WALL_SLIP
 from .terms import ETA2
 
@@ -196,6 +197,7 @@ class ParticlePasses:
             ti.atomic_max(self.red[NU_MAX][None], self.nu_t[a])
             # the terms the audit books, per particle, in the kick (_book_kick)
             self.a_visc[a], self.a_divv[a], self.a_wall[a], self.drho_wall[a] = av, a_div, ap - ap_f, D - D_f
+            self.a_pres[a] = ap_f - ak  # the part continuity balances (the correction's is booked apart, 4.5)
             if ti.static(force_options & WITH_KGC):  # the correction's work: not balanced by continuity's (4.5)
                 self.red[P_KGC][None] += terms.power(m, va, ak)
                 self.red[Q_KGC][None] += terms.power(m, a_tot, ak)
@@ -203,11 +205,12 @@ class ParticlePasses:
                     self.red[R_KGC][None] += terms.power(m, self.v_prev[a], ak)
         self._pack_stats(FORCE_SLOTS, stats)
 
-    def _update(self, dt, eps_xsph, delta_coeff, stats):
-        """_update_k; XSPH and delta-SPH on or off become its compile-time options (as in the lane pass)."""
+    def _update(self, dt, eps_xsph, delta_coeff, stats, verlet_euler=False):
+        """_update_k; XSPH and delta-SPH on or off become its compile-time options (as in the lane pass), and
+        whether it is the Verlet scheme's Euler step (VERLET_EULER)."""
         self._update_k(dt, eps_xsph, delta_coeff,
-                       WITH_GRAD | (WITH_XSPH if eps_xsph != 0.0 else 0) | (WITH_DELTA if delta_coeff != 0.0 else 0),
-                       stats)
+                       WITH_GRAD | (WITH_XSPH if eps_xsph != 0.0 else 0) | (WITH_DELTA if delta_coeff != 0.0 else 0)
+                       | (VERLET_EULER if verlet_euler else 0), stats)
 
     @ti.kernel
     def _update_k(self, dt: float, eps_xsph: float, delta_coeff: float, on: ti.template(),
@@ -216,7 +219,7 @@ class ParticlePasses:
         (physics.md 3.3, 3.5, 3.7, 4.2), with the audit's internal-energy and XSPH powers (3.4.2)."""
         m = ti.static(self.mass)
         self._reset_next_checks()
-        self._reset_stats(KICK_POWERS + UPDATE_POWERS)
+        self._reset_stats(KICK_POWERS + UPDATE_POWERS + EXCHANGE_POWERS)
         self._kick(dt)
         n_it, _blocks, per = parallel.spread(self.fgrid.n_active[None], ti.static(self.spread_threads))
         for it in range(n_it):  # as in _forces
@@ -232,6 +235,10 @@ class ParticlePasses:
             rho1 = rho_a + dt_ * (D + D_diff)
             self.drho[a] = D + D_diff  # the density rate applied (overwrites _forces' kinematic one)
             x1 = self.fgrid.wrap(xa + dt_ * (va1 + eps * xs))
+            if ti.static(on & VERLET_EULER):  # r^{n+1} = r^n + dt (v^n + XSPH^n) + dt^2 a^n / 2 (3.7)
+                if ti.static(on & WITH_XSPH):
+                    xs = self.xs[a]
+                x1 = self.fgrid.wrap(xa + dt_ * (self.v[a] + eps * xs) + 0.5 * dt_ * dt_ * self.acc[a])
             self.xs_n[a] = eps * xs
             self.grad_v_n[a] = G
             self._write_next(a, x1, va1, rho1)
@@ -239,8 +246,9 @@ class ParticlePasses:
             pm_r2 = 0.5 * (pa_r2 + self._p_over_rho2(rho1))
             self.red[P_WALL_IE][None] += terms.internal_energy_rate(m, pm_r2, D - D_f)
             self.red[P_DELTA][None] += terms.internal_energy_rate(m, pm_r2, D_diff)
+            self.red[P_PRES_IE][None] += terms.internal_energy_rate(m, pm_r2, D_f)
             self.red[P_XSPH][None] += terms.power(m, eps * xs, -ti.Vector(self.body))
-        self._pack_stats(NEXT_SLOTS + KICK_POWERS + UPDATE_POWERS, stats)
+        self._pack_stats(NEXT_SLOTS + KICK_POWERS + UPDATE_POWERS + EXCHANGE_POWERS, stats)
 
     @ti.func
     def _kick(self, dt):
@@ -256,8 +264,8 @@ class ParticlePasses:
     @ti.func
     def _book_kick(self, a, leapfrog: ti.template()):
         """The audit's powers (physics.md 3.4.2) of the terms a_k the force pass stored for particle a (a_visc,
-        a_divv, a_wall): m a_k . v^n (slot P) and m a_k . a (Q), a the whole acceleration the kick applies; with
-        leapfrog (the Verlet advance) also m a_k . v^{n-1} (R)."""
+        a_divv, a_wall, a_pres): m a_k . v^n (slot P) and m a_k . a (Q), a the whole acceleration the kick
+        applies; with leapfrog (the Verlet advance) also m a_k . v^{n-1} (R)."""
         m = ti.static(self.mass)
         va, acc = self.v[a], self.acc[a]
         for P, Q, R, f in ti.static(((P_VISC, Q_VISC, R_VISC, self.a_visc), (P_DIVV, Q_DIVV, R_DIVV, self.a_divv),
@@ -267,6 +275,10 @@ class ParticlePasses:
             self.red[Q][None] += terms.power(m, acc, a_k)
             if ti.static(leapfrog):
                 self.red[R][None] += terms.power(m, self.v_prev[a], a_k)
+        if ti.static(not leapfrog):  # the pressure force between fluid particles: an Euler kick's (EXCHANGE_POWERS)
+            a_p = self.a_pres[a]
+            self.red[P_PRES][None] += terms.power(m, va, a_p)
+            self.red[Q_PRES][None] += terms.power(m, acc, a_p)
 
     @ti.func
     def _park(self, i):
@@ -280,8 +292,7 @@ class ParticlePasses:
         self.fgrid.bin_lost(i)
 
     @ti.kernel
-    def _advance_verlet(self, dt: float, span: float, eps_xsph: float, euler: ti.i32, with_delta: ti.i32,
-                        stats: ti.types.ndarray()):
+    def _advance_verlet(self, dt: float, span: float, eps_xsph: float, with_delta: ti.i32, stats: ti.types.ndarray()):
         """The one-pass Verlet scheme (physics.md 3.7; integrator.py): per particle, no neighbour loop. span: the
         time from step n-1 to n+1, dt_{n-1} + dt_n, over which the leapfrog carries v and rho (2 dt when the step
         does not change). The delta-SPH diffusion enters lagged (integrator.py): rho_prev of the next step is
@@ -301,8 +312,6 @@ class ParticlePasses:
                     D_diff = self.drho_diff[a]
                 # leapfrog on the kinematic rate; rho_prev already holds the lagged diffusion of step n-1
                 va1, rho1 = self.v_prev[a] + span_ * acc, self.rho_prev[a] + span_ * (D - D_diff)
-                if euler != 0:
-                    va1, rho1 = va + dt_ * acc, self.rho[a] + dt_ * D
                 xs = ti.Vector.zero(float, self.dim)
                 if eps != 0.0:
                     xs = self.xs[a]
@@ -319,6 +328,17 @@ class ParticlePasses:
                 self.red[P_DELTA][None] += terms.internal_energy_rate(m, pa_r2, D_diff)
                 self.red[P_XSPH][None] += terms.power(m, eps * xs, -ti.Vector(self.body))
         self._pack_stats(NEXT_SLOTS + KICK_POWERS + LEAPFROG_POWERS + UPDATE_POWERS, stats)
+
+    @ti.kernel
+    def _start_chain(self, dt: float, with_delta: ti.i32):
+        """After Verlet's Euler step (the update pass): step n as the leapfrog's step n-1, v^n and rho^n with
+        the lagged delta-SPH diffusion, rho^n + 2 dt D_diff^n (integrator.py)."""
+        for a in range(self.fgrid.n_active[None]):
+            self.v_prev_n[a] = self.v[a]
+            rho_prev = self.rho[a]
+            if with_delta != 0:
+                rho_prev += 2.0 * dt * self.drho_diff[a]
+            self.rho_prev_n[a] = rho_prev
 
     @ti.func
     def _reset_next_checks(self):

@@ -56,8 +56,9 @@ class ParticleState:
         self.drho = F.scalar(real, N)
         self.drho_diff = F.scalar(real, N)  # the delta-SPH part of drho (Verlet: applied lagged, see integrator.py)
         # the terms the audit books per particle in the kick (particle_passes._book_kick), as the force pass
-        # stores them: the viscous, -v div v and walls' accelerations, and the walls' share of the density rate
-        self.a_visc, self.a_divv, self.a_wall = (F.vector(d, real, max(self.nf, 1)) for _ in range(3))
+        # stores them: the viscous, -v div v and walls' accelerations, the pressure force between fluid particles
+        # (the integrator's share, 3.4.2), and the walls' share of the density rate
+        self.a_visc, self.a_divv, self.a_wall, self.a_pres = (F.vector(d, real, max(self.nf, 1)) for _ in range(4))
         self.drho_wall = F.scalar(real, max(self.nf, 1))
         self.xs = F.vector(d, real, N)  # XSPH correction of the one-pass scheme
         # the XSPH displacement velocity eps x^ of step n+1 (by the update's order), and of the current state (cell

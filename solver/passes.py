@@ -13,6 +13,9 @@ WITH_FORCES, ONLY_INVISCID, ONLY_VISCOUS = 32, 64, 128
 # the pressure force of fluid pairs with the corrected kernel gradient (physics.md 4.5; the force pass over
 # particles only: with it on, a simulation with lanes runs the passes over particles)
 WITH_KGC = 256
+# the update pass as the Verlet scheme's Euler step (physics.md 3.7): the density from v^{n+1}, the positions and
+# the XSPH displacement as the Verlet advance moves them, from step n
+VERLET_EULER = 512
 
 # slots of the reduction vector `stats`:
 # the time step's maxima (force pass) and the divergence checks of the update
@@ -41,17 +44,23 @@ P_KGC, Q_KGC, R_KGC = 24, 25, 26
 # the largest squared displacement of a fluid particle over the step (update over particles, where the walls'
 # pass skips wall particles that stay dry: Simulation.wall_skip), and the wall particles the walls' pass computed
 DISP2_MAX, N_WALLS_DONE = 27, 28
-N_STATS = 29
+# the Euler kick's share of the reversible exchange (physics.md 3.4.2): m a_p . v^n and m a_p . a of the pressure
+# force between fluid particles, and the internal-energy rate m (p/rho^2) D_f of continuity between fluid
+# particles (the update pass); in time-continuous form the two cancel exactly
+P_PRES, Q_PRES, P_PRES_IE = 29, 30, 31
+N_STATS = 32
 # the reductions of the checks of step n+1 (update)
 NEXT_SLOTS = (RHO_ERR, CHECKSUM, N_OUT, N_IN_WALL, WALL_DEPTH, RHO_COMP, DISP2_MAX)
 # the reductions a force pass writes: the time step's maxima, and the kernel correction's powers
 FORCE_SLOTS = (A_MAX, V_MAX, NU_MAX, P_KGC, Q_KGC, R_KGC)
-# the powers of the terms the force pass stores per particle (a_visc, a_divv, a_wall), which the kick books
+# the powers of the terms the force pass stores per particle (a_visc, a_divv, a_wall, a_pres), which the kick books
 # (ParticlePasses._book_kick): P and Q in every update, R in the Verlet advance
 KICK_POWERS = (P_VISC, Q_VISC, P_DIVV, Q_DIVV, P_WALL, Q_WALL)
 LEAPFROG_POWERS = (R_VISC, R_DIVV, R_WALL)
 # the density-rate and XSPH powers of the update (symplectic) or of the Verlet advance
 UPDATE_POWERS = (P_WALL_IE, P_DELTA, P_XSPH)
+# the Euler kick's exchange (the update pass only: symplectic Euler, and the Verlet scheme's Euler steps)
+EXCHANGE_POWERS = (P_PRES, Q_PRES, P_PRES_IE)
 
 
 

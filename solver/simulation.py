@@ -251,14 +251,14 @@ class Simulation(ParticleState, WallPass, ParticlePasses, LanePasses, Readouts):
         else:
             self._forces_family(nu_m, use_sps, div_v, delta_coeff, force_options, stats)
 
-    def _update_pass(self, dt, eps_xsph, delta_coeff, stats):
+    def _update_pass(self, dt, eps_xsph, delta_coeff, stats, verlet_euler=False):
         """The update pass of the chosen family; with the kernel correction on, the one over particles (it needs
-        no L: continuity keeps grad W, physics.md 4.5)."""
+        no L: continuity keeps grad W, physics.md 4.5). verlet_euler: as the Verlet scheme's Euler step."""
         if self.params.kernel_correction:
-            self._update(dt, eps_xsph, delta_coeff, stats)
+            self._update(dt, eps_xsph, delta_coeff, stats, verlet_euler)
             self._disp_measured = True
         else:
-            self._update_family(dt, eps_xsph, delta_coeff, stats)
+            self._update_family(dt, eps_xsph, delta_coeff, stats, verlet_euler)
             self._disp_measured = self._update_family == self._update  # the lane update does not measure it
 
     def _ensure_correction(self):
@@ -347,7 +347,7 @@ class Simulation(ParticleState, WallPass, ParticlePasses, LanePasses, Readouts):
         self._check(dt)  # the new state's divergence checks; on failure step n is still in place
         self._sort_and_walls(c, dt)  # cell order, p = EOS(rho), the walls' state for step n+1
         self.audit.book(self.stats, kick, weight, dt, leapfrog, self.params.kernel_correction, self._xsph_on(),
-                        self.wall_fn)
+                        self.wall_fn, not c.verlet)
         self._close_step(dt, dt_cfl)  # the counts, the clock, the lost particles
         if first:
             self.compile_time = time.perf_counter() - t_start
@@ -398,12 +398,19 @@ class Simulation(ParticleState, WallPass, ParticlePasses, LanePasses, Readouts):
 
     def _update_phase(self, c, dt, span, leapfrog):
         """Verlet: the per-particle advance (an Euler step every VERLET_EULER_EVERY); symplectic: the update pass."""
-        if c.verlet:
-            euler = not leapfrog
-            self._timed("update", self._advance_verlet, dt, span, c.eps_xsph, 1 if euler else 0,
-                        1 if c.force_options & WITH_DELTA else 0, self.stats)
-            self.verlet_steps = 1 if euler else self.verlet_steps + 1
+        if leapfrog:
+            self._timed("update", self._advance_verlet, dt, span, c.eps_xsph, 1 if c.force_options & WITH_DELTA else 0,
+                        self.stats)
+            self.verlet_steps += 1
             self.grad_valid = bool(c.force_options & WITH_GRAD)
+            self._disp_measured = True
+        elif c.verlet:
+            # Verlet's Euler step as symplectic Euler (the density from v^{n+1}, 3.7): forward Euler there puts
+            # energy in at every one (a factor 1 + (omega dt)^2 on each acoustic mode)
+            self._timed("update", self._update_pass, dt, c.eps_xsph, c.delta_coeff, self.stats, True)
+            self._timed("update", self._start_chain, dt, 1 if c.force_options & WITH_DELTA else 0)
+            self.verlet_steps = 1
+            self.grad_valid = True
         else:
             self._timed("update", self._update_pass, dt, c.eps_xsph, c.delta_coeff, self.stats)
             self.verlet_steps = 0  # a later switch to Verlet starts with an Euler step
@@ -413,10 +420,9 @@ class Simulation(ParticleState, WallPass, ParticlePasses, LanePasses, Readouts):
         """The sort of step n+1 and the walls' pass over it; the walls' compression for the next time step."""
         # the fluid's largest displacement in this step, for the walls' pass: measured by the updates over
         # particles (_write_next), not by the lane update
-        measured = c.verlet or self._disp_measured
-        disp = math.sqrt(max(float(self.stats[DISP2_MAX]), 0.0)) if measured else -1.0
+        disp = math.sqrt(max(float(self.stats[DISP2_MAX]), 0.0)) if self._disp_measured else -1.0
         self._timed("sort", self._sort)
-        self._timed("walls", self._walls, dt, False, disp)
+        self._timed("walls", self._walls, dt, False, disp, not c.verlet)
         self.rho_comp_walls = float(self.stats[RHO_WALL_ERR])  # the walls' largest compression (3.7)
 
     def _close_step(self, dt, dt_cfl):

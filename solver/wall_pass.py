@@ -102,13 +102,15 @@ class WallPass:
         for c in range(self.wgrid.n_cells):
             self.wall_wet_pass[c] = last_pass
 
-    def _walls(self, dt_wall: float = 0.0, from_fluid: bool = False, disp: float = 0.0):
+    def _walls(self, dt_wall: float = 0.0, from_fluid: bool = False, disp: float = 0.0, at_old_x: bool = False):
         """The walls' state for the fluid as it is now (physics.md 3.6): Adami's extrapolation; for dbc walls the
         continuity equation over dt_wall (the step just taken; 0 after a load), or the Adami extrapolation where
         from_fluid (a fresh scene). Run after each step's sort and after a load, so that a state between two
         steps is whole: read-outs need not touch the walls. disp: the fluid's largest displacement since the last
         pass [m], < 0 where it is not known (the lane update does not measure it): no wall particle is then
-        skipped."""
+        skipped. at_old_x: the step just taken was symplectic Euler, whose continuity runs at r^n with v^{n+1}:
+        the dbc walls' continuity then runs at the fluid's positions of step n too (r^{n+1} - dt (v^{n+1} + eps
+        x^), physics.md 3.6), so that the walls store the work the fluid did on them."""
         if self.n_wall_cells:
             start = self.wall_models[self.wall_model].fresh_start
             mode = wall_models.code(start) if (from_fluid and start is not None) else self.wall_model
@@ -119,13 +121,13 @@ class WallPass:
             self._wall_mode_last = mode
             # the fluid's largest displacement, rounded up: the dry walls' clearance shrinks by it (_wall_cell_state)
             disp_up = 1.0001 * disp + 1e-6 * self.h if skip else 0.0
-            self._walls_k(dt_wall, mode, self._xsph_on() and not from_fluid, 1 if self._walls_full else 0,
-                          self._wall_pass, disp_up, 1 if skip else 0, self.stats)
+            self._walls_k(dt_wall, mode, self._xsph_on() and not from_fluid, at_old_x and dt_wall > 0.0,
+                          1 if self._walls_full else 0, self._wall_pass, disp_up, 1 if skip else 0, self.stats)
             self._walls_full = False
 
     @ti.kernel
-    def _walls_k(self, dt_wall: float, mode: ti.template(), with_xs: ti.template(), full: ti.i32, pass_no: ti.i32,
-                 disp: float, skip: ti.i32, stats: ti.types.ndarray()):
+    def _walls_k(self, dt_wall: float, mode: ti.template(), with_xs: ti.template(), old_x: ti.template(), full: ti.i32,
+                 pass_no: ti.i32, disp: float, skip: ti.i32, stats: ti.types.ndarray()):
         """One loop over the non-empty wall cells of the layers near the fluid (every one where full),
         parallel where serial_walls is off. Each of its blocks (parallel.py) holds every nb-th wall cell: the
         wet ones lie together low in the tank, and are so shared out among the threads."""
@@ -137,7 +139,7 @@ class WallPass:
         for it in range(n_it):
             k = parallel.strided(it, nb, n)
             if k >= 0:
-                self._wall_cell_state(k0 + k, dt_wall, mode, with_xs, pass_no, disp, skip)
+                self._wall_cell_state(k0 + k, dt_wall, mode, with_xs, old_x, pass_no, disp, skip)
         self._pack_stats((DE_STORED, RHO_WALL_ERR, DE_STORED_XSPH, N_WALLS_DONE), stats)
 
     @ti.func
@@ -161,13 +163,15 @@ class WallPass:
         self.wall_range[0], self.wall_range[1] = self.wall_layer_start[v0], self.wall_layer_start[v1 + 1]
 
     @ti.func
-    def _wall_cell_state(self, k, dt_wall, mode: ti.template(), with_xs: ti.template(), pass_no, disp, skip):
+    def _wall_cell_state(self, k, dt_wall, mode: ti.template(), with_xs: ti.template(), old_x: ti.template(), pass_no,
+                         disp, skip):
         """The wall particles of non-empty wall cell k (physics.md 3.6), one dryness test a cell: Adami's
         extrapolated pressure (walls.adami_pressure), the dbc walls' continuity (walls.dbc_density) or the summation
         walls' kernel sum (walls.summation_density); and the
         no-slip ghost velocity of both (walls.ghost_velocity). with_xs: the fluid moves with v + eps x^ (XSPH),
         and the dbc walls' continuity sees that velocity, so that a drift into the wall compresses it. Where
-        skip, a particle that stays dry is left as it is (wall_skip in __init__)."""
+        skip, a particle that stays dry is left as it is (wall_skip in __init__). old_x: the continuity at the
+        fluid's positions of step n (_walls)."""
         model = self.wall_models[mode]  # compile-time: mode is a template argument
         c = self.wall_cells[k]
         w0, w1 = self.wgrid.cell_start[c] + self.nf, self.wgrid.cell_start[c + 1] + self.nf
@@ -219,6 +223,16 @@ class WallPass:
                                 srW += self.rho[b] * W * r_wf
                             if ti.static("continuity" in model.sums):  # with the wall's velocity (3.3, 3.6)
                                 gP = F * r_wf
+                                if ti.static(old_x):  # at r_f^n = r_f^{n+1} - dt (v_f + eps x^_f) (symplectic)
+                                    u_f = self.v[b]
+                                    if ti.static(with_xs):
+                                        u_f += self.xs_g[b]
+                                    r_old = r_wf + dt_wall * u_f
+                                    r2_old = ti.max(r_old.norm_sqr(), ti.static(1e-12 * self.h * self.h))
+                                    _q, F_old, _ = K.grad_w_factor(r2_old, ti.static(1.0 / self.h),
+                                                                   ti.static(self.w_norm / self.h),
+                                                                   ti.static(ETA2 * self.h * self.h))
+                                    gP = F_old * r_old
                                 if ti.static(self.slip_axis >= 0):
                                     if smooth_a:  # a smooth plane wall: the normal part (3.6)
                                         gP = terms.smooth_wall_gradient(gP, ti.static(self.slip_axis))

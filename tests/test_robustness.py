@@ -440,13 +440,17 @@ def test_every_frame_size_the_schema_allows_is_rendered(tmp_path, size):
         assert im.size == tuple(int(v) for v in size.split("x"))
 
 
-def test_an_energy_closure_above_five_percent_is_a_warning_and_a_run_json_flag(tmp_path, reference, capsys):
+def test_an_energy_closure_above_five_percent_is_a_warning_and_a_run_json_flag(tmp_path, reference, capsys,
+                                                                              monkeypatch):
+    """The kicks' works left unbooked (the viscous work, 10 % of E0 by 0.4 s): the closure passes 5 % of E0."""
+    import solver.audit
+    monkeypatch.setattr(solver.audit, "booked_work", lambda *args: 0.0)
     out = tmp_path / "out"
     capsys.readouterr()
     assert cli.main(["--preset", "dambreak", "--dx", "0.0146", "--size", "320x200", "--quiet", "--headless",
-                     "--t-end", "0.04", "--set", "physics.cfl=1.0", "--frames", str(out)]) == 0
+                     "--t-end", "0.4", "--frames", str(out)]) == 0
     line = one_line(capsys.readouterr().err)
-    assert "warning: the energy closure error" in line and "% of E0" in line and "physics.cfl = 1 is above" in line
+    assert "warning: the energy closure error" in line and "% of E0" in line and "physics.md 3.4.2" in line
     rec = json.loads((out / "run.json").read_text())
     assert rec["status"] == "completed" and rec["closure_warning"] is True and rec["closure_max_fraction"] > 0.05
     ref = json.loads((reference / "run.json").read_text())
