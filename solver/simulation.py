@@ -24,7 +24,8 @@ neighbour is known at compile time). A step (physics.md 3.7):
     (host)    energy audit, lost particles
 
 With integrator = 'verlet' (physics.md 3.7) _forces also sums D^n, grad v^n, XSPH and delta-SPH, and
-_advance_verlet, a per-particle kernel, replaces _update. Which of those extra terms the pass sums is a
+_advance_verlet, a per-particle kernel, replaces _update, but for the Euler step every VERLET_EULER_EVERY steps:
+_update as symplectic Euler (VERLET_EULER), then _start_chain. Which of those extra terms the pass sums is a
 compile-time option, so a live change that switches one on or off compiles that variant once.
 
 In 2D on the CPU, from LANES_MIN_FLUID fluid particles, the two pair passes are _forces_lanes and

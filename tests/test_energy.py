@@ -87,3 +87,37 @@ def test_summation_walls_book_the_xsph_displacement_as_xsph_work():
         walls.append(sim.energy()["works"]["walls"])
     assert max(walls) < 0.005 * E0
     assert sim.energy()["works"]["xsph"] > 0.0
+
+
+def sph_dam_break_without_diffusion(integrator):
+    """sph at the paper's settings without density diffusion, 7.3 mm, to 0.5 s (the impact and the run-up):
+    the budget every 0.05 s."""
+    sim = Simulation(scene.dam_break(0.0073), Params(method="sph", delta_sph=0.0, integrator=integrator))
+    return audit(sim, 0.5, 0.05)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("integrator", ["verlet", "symplectic"])
+def test_the_dam_break_budget_closes_without_density_diffusion(integrator):
+    """|closure| < 0.5 % of E0 at every 0.05 s, the walls' work never above +0.5 % of E0 (physics.md 3.4.2).
+    Measured: verlet 0.37 %, symplectic 0.02 %, whose exchange error between fluid particles (+2.9 % of E0) is
+    booked as the work 'integrator'. With the Verlet scheme's Euler step in forward Euler the closure read
+    4.3 %; with the symplectic dbc walls' continuity at r^{n+1} their work read +0.63 % (physics.md 3.6, 3.7)."""
+    rows = sph_dam_break_without_diffusion(integrator)
+    E0 = rows[0]["total_0"]
+    assert max(abs(r["closure"]) for r in rows) < 0.005 * E0
+    assert max(r["works"]["walls"] for r in rows) < 0.005 * E0
+    assert rows[-1]["works"]["viscous"] < -0.1 * E0  # the run dissipates: the budget is not trivially closed
+    integ = rows[-1]["works"]["integrator"]
+    assert (integ > 0.01 * E0) if integrator == "symplectic" else (integ == 0.0)
+
+
+@pytest.mark.slow
+def test_the_leapfrog_books_its_works_at_the_mean_of_its_chains(monkeypatch):
+    """Under the leapfrog v^{n+1} = v^{n-1} + s a^n a term's work is s m a_k . (v^{n+1} + v^{n-1}) / 2 on its chain;
+    booked with v^n instead, the same run's closure passes 0.5 % of E0 (1.0 %; 0.37 % as booked)."""
+    import solver.audit
+    honest = solver.audit.booked_work
+    monkeypatch.setattr(solver.audit, "booked_work", lambda w, leapfrog, p, r, q: honest(w, leapfrog, p, p, q))
+    rows = sph_dam_break_without_diffusion("verlet")
+    assert max(abs(r["closure"]) for r in rows) > 0.005 * rows[0]["total_0"]

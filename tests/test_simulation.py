@@ -71,7 +71,8 @@ def test_a_standing_sound_wave_conserves_energy(method, integrator):
     +-3 % (symplectic Euler's energy error), at t = 2T it is back within 1e-4 (sph 8e-6, present -1e-4: its
     -v div v is not a pair term). A force a += 0.5 v would add 6.6 % by 2T; a density rate scaled by 1.05
     moves the period. The Verlet scheme (3.7), with an Euler step every 40 steps and the
-    steps shortened to land on the outputs, is off by +0.56 % at T, +0.58 % at 2T, +1.2 % at 4T (sph)."""
+    steps shortened to land on the outputs, is off by -0.09 % at T, -0.12 % at 2T, -0.24 % at 4T (sph; +0.56,
+    +0.58 and +1.2 % with its Euler step in forward Euler)."""
     n_wave, U = 32, 0.01
     k = 2 * np.pi / (n_wave * 0.01)
     sc = scene.periodic_box((n_wave, 8), dx=0.01, velocity=lambda x: np.stack([U * np.sin(k * x[:, 0]), 0 * x[:, 0]], 1))
@@ -88,8 +89,44 @@ def test_a_standing_sound_wave_conserves_energy(method, integrator):
         sim.advance_to(i * period / 20)
         kinetic.append(energies()[0])
         if i % 20 == 0:
-            assert abs(sum(energies()) / e0 - 1) < (1e-3 if integrator == "symplectic" else 1.5e-2)
+            assert abs(sum(energies()) / e0 - 1) < (1e-3 if integrator == "symplectic" else 2e-3)
     assert min(kinetic) < 0.01 * e0  # at quarter periods all of it is internal energy
+
+
+def standing_wave(integrator, steps_a_period):
+    """A standing sound wave v = U sin(k x) in a periodic box (32 particles a wavelength, U = 0.01 m/s), sph at
+    water's viscosity without density diffusion, at a fixed dt of a period / steps_a_period; returns the
+    Simulation and the period."""
+    n_wave, U = 32, 0.01
+    k = 2 * np.pi / (n_wave * 0.01)
+    sc = scene.periodic_box((n_wave, 8), dx=0.01, velocity=lambda x: np.stack([U * np.sin(k * x[:, 0]), 0 * x[:, 0]], 1))
+    period = n_wave * sc.dx / sc.c0
+    return Simulation(sc, Params(method="sph", visc_mult=1.0, delta_sph=0.0, integrator=integrator,
+                                 dt_fixed=period / steps_a_period)), period
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("integrator,order", [("symplectic", 1), ("verlet", 2)])
+def test_the_integrators_energy_error_shrinks_at_their_order(integrator, order):
+    """Over one period of the standing wave, the largest energy error E - E0 halves (symplectic Euler, first
+    order) or falls fourfold (the Verlet scheme, second order) when dt halves (physics.md 3.4.2, 3.7). Symplectic
+    Euler's error is its exchange between fluid particles, booked as the work 'integrator': the closure stays
+    within 1e-4 of E0 while the error is 3 - 7 %. The Verlet scheme's stays in the closure. Measured at 50 and
+    100 steps a period: symplectic 6.7e-2 / 3.2e-2, Verlet 1.6e-2 / 4.0e-3."""
+    errors = []
+    for steps in (50, 100):
+        sim, _ = standing_wave(integrator, steps)
+        worst, worst_closure = 0.0, 0.0
+        for _ in range(steps):
+            sim.step()
+            e = sim.energy()
+            worst = max(worst, abs(e["total"] - e["total_0"]))
+            worst_closure = max(worst_closure, abs(e["closure"]))
+            if integrator == "symplectic":
+                assert abs(e["works"]["integrator"] - (e["total"] - e["total_0"])) < 1e-4 * e["total_0"]
+        errors.append(worst / e["total_0"])
+        assert worst_closure / e["total_0"] < (1e-4 if integrator == "symplectic" else 1.1 * errors[-1])
+    assert 0.8 * 2 ** order < errors[0] / errors[1] < 1.25 * 2 ** order
 
 
 @pytest.mark.slow
