@@ -35,9 +35,9 @@ import taichi as ti
 
 from . import kernel as K
 from . import parallel, scheme, terms, vec
-from .passes import (A_MAX, CHECKSUM, EXCHANGE_POWERS, FORCE_SLOTS, KICK_POWERS, NEXT_SLOTS, NU_MAX, N_IN_WALL, N_OUT, ONLY_INVISCID,
-                     ONLY_VISCOUS, P_DELTA, P_PRES_IE, P_WALL_IE, P_XSPH, RHO_COMP, RHO_ERR, UPDATE_POWERS, V_MAX, VERLET_EULER,
-                     WALL_DEPTH, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_SPS, WITH_XSPH)
+from .passes import (A_MAX, CHECKSUM, EXCHANGE_POWERS, FORCE_SLOTS, KICK_POWERS, NEXT_SLOTS, NU_MAX, N_IN_WALL, N_OUT, ONE_PASS,
+                     ONLY_INVISCID, ONLY_VISCOUS, P_DELTA, P_PRES_IE, P_WALL_IE, P_XSPH, RHO_COMP, RHO_ERR, UPDATE_POWERS,
+                     V_MAX, VERLET_EULER, WALL_DEPTH, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_SPS, WITH_XSPH)
 from .scene import WALL, WALL_SLIP
 from .terms import ETA2
 
@@ -394,7 +394,8 @@ class LanePasses:
             self._lane_store_vec(a0, a1, self.a_visc, av)
             self._lane_store_vec(a0, a1, self.a_divv, ad)
             self._lane_store_vec(a0, a1, self.a_wall, self._minus(self._minus(ap, av), apf))
-            self._lane_store_vec(a0, a1, self.a_pres, apf)
+            if ti.static(not force_options & ONE_PASS):  # symplectic Euler's exchange (ParticlePasses._forces)
+                self._lane_store_vec(a0, a1, self.a_pres, apf)
             self._lane_store(a0, a1, self.drho_wall, D - D_f)
         self._pack_stats(FORCE_SLOTS, stats)
 
@@ -437,7 +438,7 @@ class LanePasses:
         dim = ti.static(self.dim)
         self._reset_next_checks()
         self._reset_stats(KICK_POWERS + UPDATE_POWERS + EXCHANGE_POWERS)
-        self._kick(dt)
+        self._kick(dt, not on & VERLET_EULER)
         n_it, _blocks, per = parallel.spread(self.fgrid.n_chunks[None], ti.static(self.spread_threads))
         for it in range(n_it):  # as in _forces_lanes_k
             t = parallel.contiguous(it, per, self.fgrid.n_chunks[None])
@@ -472,7 +473,8 @@ class LanePasses:
             pm_r2 = 0.5 * (pa_r2 + self._p_over_rho2(rho1))  # p / rho^2 over the step (see ParticlePasses._update)
             self.red[P_WALL_IE][None] += self._own_sum(own, terms.internal_energy_rate(m_b, pm_r2, D - D_f))
             self.red[P_DELTA][None] += self._own_sum(own, terms.internal_energy_rate(m_b, pm_r2, D_diff))
-            self.red[P_PRES_IE][None] += self._own_sum(own, terms.internal_energy_rate(m_b, pm_r2, D_f))
+            if ti.static(not on & VERLET_EULER):
+                self.red[P_PRES_IE][None] += self._own_sum(own, terms.internal_energy_rate(m_b, pm_r2, D_f))
             if ti.static(on & WITH_XSPH):
                 self.red[P_XSPH][None] += self._own_sum(own, self._xsph_power(eps, xs_a))
         self._pack_stats(NEXT_SLOTS + KICK_POWERS + UPDATE_POWERS + EXCHANGE_POWERS, stats)

@@ -197,7 +197,8 @@ class ParticlePasses:
             ti.atomic_max(self.red[NU_MAX][None], self.nu_t[a])
             # the terms the audit books, per particle, in the kick (_book_kick)
             self.a_visc[a], self.a_divv[a], self.a_wall[a], self.drho_wall[a] = av, a_div, ap - ap_f, D - D_f
-            self.a_pres[a] = ap_f - ak  # the part continuity balances (the correction's is booked apart, 4.5)
+            if ti.static(not force_options & ONE_PASS):  # symplectic Euler's exchange (3.4.2): the pressure force
+                self.a_pres[a] = ap_f - ak  # between fluid particles, the part continuity balances (4.5)
             if ti.static(force_options & WITH_KGC):  # the correction's work: not balanced by continuity's (4.5)
                 self.red[P_KGC][None] += terms.power(m, va, ak)
                 self.red[Q_KGC][None] += terms.power(m, a_tot, ak)
@@ -220,7 +221,7 @@ class ParticlePasses:
         m = ti.static(self.mass)
         self._reset_next_checks()
         self._reset_stats(KICK_POWERS + UPDATE_POWERS + EXCHANGE_POWERS)
-        self._kick(dt)
+        self._kick(dt, not on & VERLET_EULER)
         n_it, _blocks, per = parallel.spread(self.fgrid.n_active[None], ti.static(self.spread_threads))
         for it in range(n_it):  # as in _forces
             a = parallel.contiguous(it, per, self.fgrid.n_active[None])
@@ -246,26 +247,29 @@ class ParticlePasses:
             pm_r2 = 0.5 * (pa_r2 + self._p_over_rho2(rho1))
             self.red[P_WALL_IE][None] += terms.internal_energy_rate(m, pm_r2, D - D_f)
             self.red[P_DELTA][None] += terms.internal_energy_rate(m, pm_r2, D_diff)
-            self.red[P_PRES_IE][None] += terms.internal_energy_rate(m, pm_r2, D_f)
+            if ti.static(not on & VERLET_EULER):
+                self.red[P_PRES_IE][None] += terms.internal_energy_rate(m, pm_r2, D_f)
             self.red[P_XSPH][None] += terms.power(m, eps * xs, -ti.Vector(self.body))
         self._pack_stats(NEXT_SLOTS + KICK_POWERS + UPDATE_POWERS + EXCHANGE_POWERS, stats)
 
     @ti.func
-    def _kick(self, dt):
-        """The kick v^{n+1} = v^n + dt a^n, once per particle (physics.md 3.7); a lost particle keeps its state."""
+    def _kick(self, dt, exchange: ti.template()):
+        """The kick v^{n+1} = v^n + dt a^n, once per particle (physics.md 3.7); a lost particle keeps its state.
+        exchange: symplectic Euler's step, whose exchange between fluid particles the audit books (3.4.2)."""
         ti.loop_config(serialize=self.serial_light)
         for i in range(self.nf):
             if i < self.fgrid.n_active[None]:
                 self.v_n[i] = self.v[i] + dt * self.acc[i]
-                self._book_kick(i, False)
+                self._book_kick(i, False, exchange)
             else:
                 self._park(i)
 
     @ti.func
-    def _book_kick(self, a, leapfrog: ti.template()):
+    def _book_kick(self, a, leapfrog: ti.template(), exchange: ti.template()):
         """The audit's powers (physics.md 3.4.2) of the terms a_k the force pass stored for particle a (a_visc,
         a_divv, a_wall, a_pres): m a_k . v^n (slot P) and m a_k . a (Q), a the whole acceleration the kick
-        applies; with leapfrog (the Verlet advance) also m a_k . v^{n-1} (R)."""
+        applies; with leapfrog (the Verlet advance) also m a_k . v^{n-1} (R); with exchange (symplectic Euler)
+        those of a_pres."""
         m = ti.static(self.mass)
         va, acc = self.v[a], self.acc[a]
         for P, Q, R, f in ti.static(((P_VISC, Q_VISC, R_VISC, self.a_visc), (P_DIVV, Q_DIVV, R_DIVV, self.a_divv),
@@ -275,7 +279,7 @@ class ParticlePasses:
             self.red[Q][None] += terms.power(m, acc, a_k)
             if ti.static(leapfrog):
                 self.red[R][None] += terms.power(m, self.v_prev[a], a_k)
-        if ti.static(not leapfrog):  # the pressure force between fluid particles: an Euler kick's (EXCHANGE_POWERS)
+        if ti.static(exchange):  # the pressure force between fluid particles (EXCHANGE_POWERS)
             a_p = self.a_pres[a]
             self.red[P_PRES][None] += terms.power(m, va, a_p)
             self.red[Q_PRES][None] += terms.power(m, acc, a_p)
@@ -322,7 +326,7 @@ class ParticlePasses:
                 self._write_next(a, x1, va1, rho1)
                 # the audit (physics.md 3.4.2): the kick's powers, and those of the force pass's density rate (the
                 # one applied) and of the XSPH displacement
-                self._book_kick(a, True)
+                self._book_kick(a, True, False)
                 pa_r2 = self.p_r2[a]
                 self.red[P_WALL_IE][None] += terms.internal_energy_rate(m, pa_r2, self.drho_wall[a])
                 self.red[P_DELTA][None] += terms.internal_energy_rate(m, pa_r2, D_diff)
