@@ -108,9 +108,9 @@ class WallPass:
         from_fluid (a fresh scene). Run after each step's sort and after a load, so that a state between two
         steps is whole: read-outs need not touch the walls. disp: the fluid's largest displacement since the last
         pass [m], < 0 where it is not known (the lane update does not measure it): no wall particle is then
-        skipped. at_old_x: the step just taken was symplectic Euler, whose continuity runs at r^n with v^{n+1}:
-        the dbc walls' continuity then runs at the fluid's positions of step n too (r^{n+1} - dt (v^{n+1} + eps
-        x^), physics.md 3.6), so that the walls store the work the fluid did on them."""
+        skipped. at_old_x: the step just taken was symplectic Euler: the dbc walls' continuity then takes grad W
+        at the mean of the fluid's positions of steps n and n+1 (r^n = r^{n+1} - dt (v^{n+1} + eps x^),
+        physics.md 3.6), so that the walls store the work the fluid did on them."""
         if self.n_wall_cells:
             start = self.wall_models[self.wall_model].fresh_start
             mode = wall_models.code(start) if (from_fluid and start is not None) else self.wall_model
@@ -223,7 +223,7 @@ class WallPass:
                                 srW += self.rho[b] * W * r_wf
                             if ti.static("continuity" in model.sums):  # with the wall's velocity (3.3, 3.6)
                                 gP = F * r_wf
-                                if ti.static(old_x):  # at r_f^n = r_f^{n+1} - dt (v_f + eps x^_f) (symplectic)
+                                if ti.static(old_x):  # the mean of r_f^{n+1} and r_f^n = r_f^{n+1} - dt (v_f + eps x^_f)
                                     u_f = self.v[b]
                                     if ti.static(with_xs):
                                         u_f += self.xs_g[b]
@@ -232,7 +232,7 @@ class WallPass:
                                     _q, F_old, _ = K.grad_w_factor(r2_old, ti.static(1.0 / self.h),
                                                                    ti.static(self.w_norm / self.h),
                                                                    ti.static(ETA2 * self.h * self.h))
-                                    gP = F_old * r_old
+                                    gP = 0.5 * (gP + F_old * r_old)
                                 if ti.static(self.slip_axis >= 0):
                                     if smooth_a:  # a smooth plane wall: the normal part (3.6)
                                         gP = terms.smooth_wall_gradient(gP, ti.static(self.slip_axis))
