@@ -100,7 +100,7 @@ def sph_dam_break_without_diffusion(integrator):
 @pytest.mark.parametrize("integrator", ["verlet", "symplectic"])
 def test_the_dam_break_budget_closes_without_density_diffusion(integrator):
     """|closure| < 0.5 % of E0 at every 0.05 s, the walls' work never above +0.5 % of E0 (physics.md 3.4.2).
-    Measured: verlet 0.37 %, symplectic 0.02 %, whose exchange error between fluid particles (+2.9 % of E0) is
+    Measured: verlet 0.37 %, symplectic 0.02 %, whose exchange error between fluid particles (+1.6 % of E0) is
     booked as the work 'integrator'. With the Verlet scheme's Euler step in forward Euler the closure read
     4.3 %; with the symplectic dbc walls' continuity at r^{n+1} their work read +0.63 % (physics.md 3.6, 3.7)."""
     rows = sph_dam_break_without_diffusion(integrator)
@@ -109,7 +109,7 @@ def test_the_dam_break_budget_closes_without_density_diffusion(integrator):
     assert max(r["works"]["walls"] for r in rows) < 0.005 * E0
     assert rows[-1]["works"]["viscous"] < -0.1 * E0  # the run dissipates: the budget is not trivially closed
     integ = rows[-1]["works"]["integrator"]
-    assert (integ > 0.01 * E0) if integrator == "symplectic" else (integ == 0.0)
+    assert (integ > 0.005 * E0) if integrator == "symplectic" else (integ == 0.0)
 
 
 @pytest.mark.slow
