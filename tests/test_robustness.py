@@ -629,6 +629,9 @@ def test_two_runs_into_one_folder_one_runs_the_other_names_the_holder(tmp_path):
 # ---------------------------------------------------------------- signals
 
 def _start_and_signal(out: Path, sig, when_frame: int | None, delay: float = 0.0):
+    """The RUN in a process of its own, signalled once frame when_frame is on disk. A run stops at the output time
+    after a signal; after frame 2 its steps take 0.07 s on a fast CPU, less than a signal's way in, so the tests
+    signal at frame 0 (the first steps, which compile, come after it)."""
     p = subprocess.Popen([sys.executable, "-m", "app.cli", *RUN, "--frames", str(out), "--threads", "1"], cwd=ROOT,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
@@ -644,7 +647,7 @@ def _start_and_signal(out: Path, sig, when_frame: int | None, delay: float = 0.0
 @pytest.mark.slow
 def test_sigterm_finishes_the_step_and_resume_is_bit_identical(tmp_path, reference):
     out = tmp_path / "out"
-    rc, err = _start_and_signal(out, signal.SIGTERM, when_frame=2)
+    rc, err = _start_and_signal(out, signal.SIGTERM, when_frame=0)
     assert rc == 143 and "SIGTERM" in one_line(err) and "--resume" in err
     run = json.loads((out / "run.json").read_text())
     assert run["status"] == "interrupted" and run["interrupted_by"] == "SIGTERM"
@@ -1021,7 +1024,7 @@ def test_extending_a_completed_run_gives_the_straight_runs_frames_and_state(tmp_
 
 def test_sighup_is_sigterm_and_the_resumed_run_keeps_no_interrupted_state(tmp_path, reference):
     out = tmp_path / "out"
-    rc, err = _start_and_signal(out, signal.SIGHUP, when_frame=2)
+    rc, err = _start_and_signal(out, signal.SIGHUP, when_frame=0)
     assert rc == 129 and "interrupted (SIGHUP)" in one_line(err) and "--resume" in err
     rec = json.loads((out / "run.json").read_text())
     assert rec["status"] == "interrupted" and rec["interrupted_by"] == "SIGHUP"
