@@ -37,7 +37,7 @@ from . import kernel as K
 from . import parallel, scheme, terms, vec
 from .passes import (A_MAX, CHECKSUM, EXCHANGE_POWERS, FORCE_SLOTS, KICK_POWERS, NEXT_SLOTS, NU_MAX, N_IN_WALL, N_OUT, ONE_PASS,
                      ONLY_INVISCID, ONLY_VISCOUS, P_DELTA, P_PRES_IE, P_WALL_IE, P_XSPH, RHO_COMP, RHO_ERR, UPDATE_POWERS,
-                     V_MAX, VERLET_EULER, WALL_DEPTH, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_SPS, WITH_XSPH)
+                     V_MAX, WALL_DEPTH, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_SPS, WITH_XSPH)
 from .scene import WALL, WALL_SLIP
 from .terms import ETA2
 
@@ -232,12 +232,11 @@ class LanePasses:
         (a branch on it inside the neighbour loop stops the vectorisation: performance.md)."""
         self._forces_lanes_k(nu_m, div_v, delta_coeff, force_options | (WITH_SPS if use_sps else 0), stats)
 
-    def _update_lanes(self, dt, eps_xsph, delta_coeff, stats, verlet_euler=False):
-        """_update over lanes (same arguments); XSPH and delta-SPH on or off, and whether it is the Verlet
-        scheme's Euler step, become compile-time options."""
+    def _update_lanes(self, dt, eps_xsph, delta_coeff, stats):
+        """_update over lanes (same arguments; the symplectic scheme's); XSPH and delta-SPH on or off become
+        compile-time options."""
         self._update_lanes_k(dt, eps_xsph, delta_coeff,
-                             (WITH_XSPH if eps_xsph != 0.0 else 0) | (WITH_DELTA if delta_coeff != 0.0 else 0)
-                             | (VERLET_EULER if verlet_euler else 0), stats)
+                             (WITH_XSPH if eps_xsph != 0.0 else 0) | (WITH_DELTA if delta_coeff != 0.0 else 0), stats)
 
     @ti.func
     def _neighbour_v(self, gi: ti.template(), vel: ti.template(), b):
@@ -410,25 +409,6 @@ class LanePasses:
         """Sum of lane vector M over the chunk's own lanes."""
         return ti.select(own, M, 0.0).sum()
 
-    @ti.func
-    def _lane_applied_xsph(self, a0, xs: ti.template(), on: ti.template()):
-        """The XSPH sum the update applies: its own, with v^{n+1}; the force pass's, of step n, where it is the
-        Verlet scheme's Euler step (VERLET_EULER)."""
-        if ti.static(on & VERLET_EULER and on & WITH_XSPH):
-            return self._lane_load_vec(a0, self.xs)
-        else:
-            return xs
-
-    @ti.func
-    def _lane_moved(self, a0, xa: ti.template(), va: ti.template(), eps, xs: ti.template(), dt, on: ti.template()):
-        """r^n + dt (v^{n+1} + XSPH) (symplectic Euler), or r^n + dt (v^n + XSPH^n) + dt^2 a^n / 2 where it is the
-        Verlet scheme's Euler step (3.7)."""
-        if ti.static(on & VERLET_EULER):
-            v0, a_n = self._lane_load_vec(a0, self.v), self._lane_load_vec(a0, self.acc)
-            return [xa[k] + dt * (v0[k] + eps * xs[k]) + 0.5 * dt * dt * a_n[k] for k in ti.static(range(self.dim))]
-        else:
-            return [xa[k] + dt * (va[k] + eps * xs[k]) for k in ti.static(range(self.dim))]
-
     @ti.kernel
     def _update_lanes_k(self, dt: float, eps_xsph: float, delta_coeff: float, on: ti.template(),
                         stats: ti.types.ndarray()):
@@ -438,7 +418,7 @@ class LanePasses:
         dim = ti.static(self.dim)
         self._reset_next_checks()
         self._reset_stats(KICK_POWERS + UPDATE_POWERS + EXCHANGE_POWERS)
-        self._kick(dt, not on & VERLET_EULER)
+        self._kick(dt, 1)
         n_it, _blocks, per = parallel.spread(self.fgrid.n_chunks[None], ti.static(self.spread_threads))
         for it in range(n_it):  # as in _forces_lanes_k
             t = parallel.contiguous(it, per, self.fgrid.n_chunks[None])
@@ -454,13 +434,12 @@ class LanePasses:
             s = self._lane_sums(cc, span, xa, va, self.v_n, rho_a, pa_r2, rho_a * 0.0, (), 0.0, dc, WITH_GRAD | on)
             D, D_diff, D_f, G, xs = s["D"], s["D_diff"], s["D_f"], s["G"], s["xs"]
             rho1 = rho_a + dt_ * (D + D_diff)
-            xs_a = self._lane_applied_xsph(a0, xs, on)
-            x1 = self._lane_wrap(self._lane_moved(a0, xa, va, eps, xs_a, dt_, on))
+            x1 = self._lane_wrap([xa[k] + dt_ * (va[k] + eps * xs[k]) for k in ti.static(range(dim))])
             self._lane_store(a0, a1, self.drho, D + D_diff)  # the density rate applied (overwrites _forces')
             self._lane_store_matrix(a0, a1, self.grad_v_n, G)
             self._lane_store_vec(a0, a1, self.x_n, x1)
             if ti.static(on & WITH_XSPH):  # the displacement velocity, for the dbc walls (WallPass._wall_cell_state)
-                self._lane_store_vec(a0, a1, self.xs_n, [eps * xs_a[k] for k in ti.static(range(dim))])
+                self._lane_store_vec(a0, a1, self.xs_n, [eps * xs[k] for k in ti.static(range(dim))])
             self._lane_store(a0, a1, self.rho_n, rho1)
             for l in ti.static(range(LANES)):
                 a = a0 + l
@@ -473,8 +452,7 @@ class LanePasses:
             pm_r2 = 0.5 * (pa_r2 + self._p_over_rho2(rho1))  # p / rho^2 over the step (see ParticlePasses._update)
             self.red[P_WALL_IE][None] += self._own_sum(own, terms.internal_energy_rate(m_b, pm_r2, D - D_f))
             self.red[P_DELTA][None] += self._own_sum(own, terms.internal_energy_rate(m_b, pm_r2, D_diff))
-            if ti.static(not on & VERLET_EULER):
-                self.red[P_PRES_IE][None] += self._own_sum(own, terms.internal_energy_rate(m_b, pm_r2, D_f))
+            self.red[P_PRES_IE][None] += self._own_sum(own, terms.internal_energy_rate(m_b, pm_r2, D_f))
             if ti.static(on & WITH_XSPH):
-                self.red[P_XSPH][None] += self._own_sum(own, self._xsph_power(eps, xs_a))
+                self.red[P_XSPH][None] += self._own_sum(own, self._xsph_power(eps, xs))
         self._pack_stats(NEXT_SLOTS + KICK_POWERS + UPDATE_POWERS + EXCHANGE_POWERS, stats)

@@ -13,7 +13,7 @@ from .passes import (A_MAX, CHECKSUM, DISP2_MAX, EXCHANGE_POWERS, FORCE_SLOTS, K
                      N_IN_WALL, N_OUT, ONE_PASS, P_DELTA, P_DIVV, P_KGC, P_PRES, P_PRES_IE, P_VISC, P_WALL, P_WALL_IE,
                      P_XSPH, Q_DIVV, Q_KGC, Q_PRES, Q_VISC, Q_WALL, RHO_COMP, RHO_ERR, R_DIVV, R_KGC, R_VISC,
                      R_WALL, UPDATE_POWERS, V_MAX,
-                     VERLET_EULER, WALL_DEPTH, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_KGC, WITH_SPS, WITH_XSPH)
+                     WALL_DEPTH, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_KGC, WITH_SPS, WITH_XSPH)
 from .scene import WALL, WALL_SLIP
 from .terms import ETA2
 
@@ -207,21 +207,22 @@ class ParticlePasses:
         self._pack_stats(FORCE_SLOTS, stats)
 
     def _update(self, dt, eps_xsph, delta_coeff, stats, verlet_euler=False):
-        """_update_k; XSPH and delta-SPH on or off become its compile-time options (as in the lane pass), and
-        whether it is the Verlet scheme's Euler step (VERLET_EULER)."""
+        """_update_k; XSPH and delta-SPH on or off become its compile-time options (as in the lane pass).
+        verlet_euler: the Verlet scheme's Euler step, a run-time flag, so that it shares the variant a load
+        compiles (grad v of a fresh scene) where XSPH and delta-SPH are off."""
         self._update_k(dt, eps_xsph, delta_coeff,
-                       WITH_GRAD | (WITH_XSPH if eps_xsph != 0.0 else 0) | (WITH_DELTA if delta_coeff != 0.0 else 0)
-                       | (VERLET_EULER if verlet_euler else 0), stats)
+                       WITH_GRAD | (WITH_XSPH if eps_xsph != 0.0 else 0) | (WITH_DELTA if delta_coeff != 0.0 else 0),
+                       1 if verlet_euler else 0, stats)
 
     @ti.kernel
-    def _update_k(self, dt: float, eps_xsph: float, delta_coeff: float, on: ti.template(),
+    def _update_k(self, dt: float, eps_xsph: float, delta_coeff: float, on: ti.template(), verlet_euler: ti.i32,
                   stats: ti.types.ndarray()):
         """v^{n+1}, rho^{n+1} with the new velocity (+ delta-SPH diffusion), grad v, XSPH and r^{n+1}
         (physics.md 3.3, 3.5, 3.7, 4.2), with the audit's internal-energy and XSPH powers (3.4.2)."""
         m = ti.static(self.mass)
         self._reset_next_checks()
         self._reset_stats(KICK_POWERS + UPDATE_POWERS + EXCHANGE_POWERS)
-        self._kick(dt, not on & VERLET_EULER)
+        self._kick(dt, 1 - verlet_euler)
         n_it, _blocks, per = parallel.spread(self.fgrid.n_active[None], ti.static(self.spread_threads))
         for it in range(n_it):  # as in _forces
             a = parallel.contiguous(it, per, self.fgrid.n_active[None])
@@ -236,10 +237,12 @@ class ParticlePasses:
             rho1 = rho_a + dt_ * (D + D_diff)
             self.drho[a] = D + D_diff  # the density rate applied (overwrites _forces' kinematic one)
             x1 = self.fgrid.wrap(xa + dt_ * (va1 + eps * xs))
-            if ti.static(on & VERLET_EULER):  # r^{n+1} = r^n + dt (v^n + XSPH^n) + dt^2 a^n / 2 (3.7)
+            if verlet_euler != 0:  # Verlet's Euler step: r^{n+1} = r^n + dt (v^n + XSPH^n) + dt^2 a^n / 2 (3.7)
                 if ti.static(on & WITH_XSPH):
                     xs = self.xs[a]
                 x1 = self.fgrid.wrap(xa + dt_ * (self.v[a] + eps * xs) + 0.5 * dt_ * dt_ * self.acc[a])
+                # step n as the leapfrog's step n-1, with the lagged delta-SPH diffusion (integrator.py)
+                self.v_prev_n[a], self.rho_prev_n[a] = self.v[a], rho_a + 2.0 * dt_ * D_diff
             self.xs_n[a] = eps * xs
             self.grad_v_n[a] = G
             self._write_next(a, x1, va1, rho1)
@@ -247,15 +250,15 @@ class ParticlePasses:
             pm_r2 = 0.5 * (pa_r2 + self._p_over_rho2(rho1))
             self.red[P_WALL_IE][None] += terms.internal_energy_rate(m, pm_r2, D - D_f)
             self.red[P_DELTA][None] += terms.internal_energy_rate(m, pm_r2, D_diff)
-            if ti.static(not on & VERLET_EULER):
+            if verlet_euler == 0:
                 self.red[P_PRES_IE][None] += terms.internal_energy_rate(m, pm_r2, D_f)
             self.red[P_XSPH][None] += terms.power(m, eps * xs, -ti.Vector(self.body))
         self._pack_stats(NEXT_SLOTS + KICK_POWERS + UPDATE_POWERS + EXCHANGE_POWERS, stats)
 
     @ti.func
-    def _kick(self, dt, exchange: ti.template()):
+    def _kick(self, dt, exchange):
         """The kick v^{n+1} = v^n + dt a^n, once per particle (physics.md 3.7); a lost particle keeps its state.
-        exchange: symplectic Euler's step, whose exchange between fluid particles the audit books (3.4.2)."""
+        exchange != 0: symplectic Euler's step, whose exchange between fluid particles the audit books (3.4.2)."""
         ti.loop_config(serialize=self.serial_light)
         for i in range(self.nf):
             if i < self.fgrid.n_active[None]:
@@ -265,11 +268,11 @@ class ParticlePasses:
                 self._park(i)
 
     @ti.func
-    def _book_kick(self, a, leapfrog: ti.template(), exchange: ti.template()):
+    def _book_kick(self, a, leapfrog: ti.template(), exchange):
         """The audit's powers (physics.md 3.4.2) of the terms a_k the force pass stored for particle a (a_visc,
         a_divv, a_wall, a_pres): m a_k . v^n (slot P) and m a_k . a (Q), a the whole acceleration the kick
-        applies; with leapfrog (the Verlet advance) also m a_k . v^{n-1} (R); with exchange (symplectic Euler)
-        those of a_pres."""
+        applies; with leapfrog (the Verlet advance) also m a_k . v^{n-1} (R); where exchange != 0 (symplectic
+        Euler) those of a_pres."""
         m = ti.static(self.mass)
         va, acc = self.v[a], self.acc[a]
         for P, Q, R, f in ti.static(((P_VISC, Q_VISC, R_VISC, self.a_visc), (P_DIVV, Q_DIVV, R_DIVV, self.a_divv),
@@ -279,7 +282,7 @@ class ParticlePasses:
             self.red[Q][None] += terms.power(m, acc, a_k)
             if ti.static(leapfrog):
                 self.red[R][None] += terms.power(m, self.v_prev[a], a_k)
-        if ti.static(exchange):  # the pressure force between fluid particles (EXCHANGE_POWERS)
+        if exchange != 0:  # the pressure force between fluid particles (EXCHANGE_POWERS)
             a_p = self.a_pres[a]
             self.red[P_PRES][None] += terms.power(m, va, a_p)
             self.red[Q_PRES][None] += terms.power(m, acc, a_p)
@@ -326,23 +329,12 @@ class ParticlePasses:
                 self._write_next(a, x1, va1, rho1)
                 # the audit (physics.md 3.4.2): the kick's powers, and those of the force pass's density rate (the
                 # one applied) and of the XSPH displacement
-                self._book_kick(a, True, False)
+                self._book_kick(a, True, 0)
                 pa_r2 = self.p_r2[a]
                 self.red[P_WALL_IE][None] += terms.internal_energy_rate(m, pa_r2, self.drho_wall[a])
                 self.red[P_DELTA][None] += terms.internal_energy_rate(m, pa_r2, D_diff)
                 self.red[P_XSPH][None] += terms.power(m, eps * xs, -ti.Vector(self.body))
         self._pack_stats(NEXT_SLOTS + KICK_POWERS + LEAPFROG_POWERS + UPDATE_POWERS, stats)
-
-    @ti.kernel
-    def _start_chain(self, dt: float, with_delta: ti.i32):
-        """After Verlet's Euler step (the update pass): step n as the leapfrog's step n-1, v^n and rho^n with
-        the lagged delta-SPH diffusion, rho^n + 2 dt D_diff^n (integrator.py)."""
-        for a in range(self.fgrid.n_active[None]):
-            self.v_prev_n[a] = self.v[a]
-            rho_prev = self.rho[a]
-            if with_delta != 0:
-                rho_prev += 2.0 * dt * self.drho_diff[a]
-            self.rho_prev_n[a] = rho_prev
 
     @ti.func
     def _reset_next_checks(self):

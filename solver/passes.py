@@ -13,9 +13,6 @@ WITH_FORCES, ONLY_INVISCID, ONLY_VISCOUS = 32, 64, 128
 # the pressure force of fluid pairs with the corrected kernel gradient (physics.md 4.5; the force pass over
 # particles only: with it on, a simulation with lanes runs the passes over particles)
 WITH_KGC = 256
-# the update pass as the Verlet scheme's Euler step (physics.md 3.7): the density from v^{n+1}, the positions and
-# the XSPH displacement as the Verlet advance moves them, from step n
-VERLET_EULER = 512
 
 # slots of the reduction vector `stats`:
 # the time step's maxima (force pass) and the divergence checks of the update

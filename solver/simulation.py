@@ -25,7 +25,7 @@ neighbour is known at compile time). A step (physics.md 3.7):
 
 With integrator = 'verlet' (physics.md 3.7) _forces also sums D^n, grad v^n, XSPH and delta-SPH, and
 _advance_verlet, a per-particle kernel, replaces _update, but for the Euler step every VERLET_EULER_EVERY steps:
-_update as symplectic Euler (VERLET_EULER), then _start_chain. Which of those extra terms the pass sums is a
+_update as symplectic Euler (its verlet_euler flag). Which of those extra terms the pass sums is a
 compile-time option, so a live change that switches one on or off compiles that variant once.
 
 In 2D on the CPU, from LANES_MIN_FLUID fluid particles, the two pair passes are _forces_lanes and
@@ -252,14 +252,14 @@ class Simulation(ParticleState, WallPass, ParticlePasses, LanePasses, Readouts):
         else:
             self._forces_family(nu_m, use_sps, div_v, delta_coeff, force_options, stats)
 
-    def _update_pass(self, dt, eps_xsph, delta_coeff, stats, verlet_euler=False):
+    def _update_pass(self, dt, eps_xsph, delta_coeff, stats):
         """The update pass of the chosen family; with the kernel correction on, the one over particles (it needs
-        no L: continuity keeps grad W, physics.md 4.5). verlet_euler: as the Verlet scheme's Euler step."""
+        no L: continuity keeps grad W, physics.md 4.5)."""
         if self.params.kernel_correction:
-            self._update(dt, eps_xsph, delta_coeff, stats, verlet_euler)
+            self._update(dt, eps_xsph, delta_coeff, stats)
             self._disp_measured = True
         else:
-            self._update_family(dt, eps_xsph, delta_coeff, stats, verlet_euler)
+            self._update_family(dt, eps_xsph, delta_coeff, stats)
             self._disp_measured = self._update_family == self._update  # the lane update does not measure it
 
     def _ensure_correction(self):
@@ -408,8 +408,9 @@ class Simulation(ParticleState, WallPass, ParticlePasses, LanePasses, Readouts):
         elif c.verlet:
             # Verlet's Euler step as symplectic Euler (the density from v^{n+1}, 3.7): forward Euler there puts
             # energy in at every one (a factor 1 + (omega dt)^2 on each acoustic mode)
-            self._timed("update", self._update_pass, dt, c.eps_xsph, c.delta_coeff, self.stats, True)
-            self._timed("update", self._start_chain, dt, 1 if c.force_options & WITH_DELTA else 0)
+            # the pass over particles, one step in 40: a lane variant more to compile would cost more than it saves
+            self._timed("update", self._update, dt, c.eps_xsph, c.delta_coeff, self.stats, True)
+            self._disp_measured = True
             self.verlet_steps = 1
             self.grad_valid = True
         else:

@@ -100,7 +100,7 @@ def sph_dam_break_without_diffusion(integrator):
 @pytest.mark.parametrize("integrator", ["verlet", "symplectic"])
 def test_the_dam_break_budget_closes_without_density_diffusion(integrator):
     """|closure| < 0.5 % of E0 at every 0.05 s, the walls' work never above +0.5 % of E0 (physics.md 3.4.2).
-    Measured: verlet 0.37 %, symplectic 0.02 %, whose exchange error between fluid particles (+1.6 % of E0) is
+    Measured: verlet 0.19 %, symplectic 0.02 %, whose exchange error between fluid particles (+1.6 % of E0) is
     booked as the work 'integrator'. With the Verlet scheme's Euler step in forward Euler the closure read
     4.3 %; with the symplectic dbc walls' continuity at r^{n+1} their work read +0.63 % (physics.md 3.6, 3.7)."""
     rows = sph_dam_break_without_diffusion(integrator)
@@ -115,7 +115,7 @@ def test_the_dam_break_budget_closes_without_density_diffusion(integrator):
 @pytest.mark.slow
 def test_the_leapfrog_books_its_works_at_the_mean_of_its_chains(monkeypatch):
     """Under the leapfrog v^{n+1} = v^{n-1} + s a^n a term's work is s m a_k . (v^{n+1} + v^{n-1}) / 2 on its chain;
-    booked with v^n instead, the same run's closure passes 0.5 % of E0 (1.0 %; 0.37 % as booked)."""
+    booked with v^n instead, the same run's closure passes 0.5 % of E0 (1.3 %; 0.19 % as booked)."""
     import solver.audit
     honest = solver.audit.booked_work
     monkeypatch.setattr(solver.audit, "booked_work", lambda w, leapfrog, p, r, q: honest(w, leapfrog, p, p, q))
