@@ -628,12 +628,18 @@ def test_two_runs_into_one_folder_one_runs_the_other_names_the_holder(tmp_path):
 
 # ---------------------------------------------------------------- signals
 
+def _default_sighup():
+    """In the child: SIGHUP as a terminal delivers it, whatever the suite's own disposition (under nohup it is
+    ignored, and a run keeps an ignored SIGHUP ignored: exits.py)."""
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
+
+
 def _start_and_signal(out: Path, sig, when_frame: int | None, delay: float = 0.0):
     """The RUN in a process of its own, signalled once frame when_frame is on disk. A run stops at the output time
-    after a signal; after frame 2 its steps take 0.07 s on a fast CPU, less than a signal's way in, so the tests
-    signal at frame 0 (the first steps, which compile, come after it)."""
+    after a signal; after frame 2 its steps take 0.07 s on a fast CPU, so the tests signal at frame 0 (the first
+    steps, which compile, come after it)."""
     p = subprocess.Popen([sys.executable, "-m", "app.cli", *RUN, "--frames", str(out), "--threads", "1"], cwd=ROOT,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_default_sighup)
     deadline = time.time() + 120
     if when_frame is not None:
         while not (out / f"frame_{when_frame:05d}.png").exists() and time.time() < deadline and p.poll() is None:
