@@ -35,9 +35,9 @@ import taichi as ti
 
 from . import kernel as K
 from . import parallel, scheme, terms, vec
-from .passes import (A_MAX, CHECKSUM, EXCHANGE_POWERS, FORCE_SLOTS, KICK_POWERS, NEXT_SLOTS, NU_MAX, N_IN_WALL, N_OUT, ONE_PASS,
-                     ONLY_INVISCID, ONLY_VISCOUS, P_DELTA, P_PRES_IE, P_WALL_IE, P_XSPH, RHO_COMP, RHO_ERR, UPDATE_POWERS,
-                     V_MAX, WALL_DEPTH, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_SPS, WITH_XSPH)
+from .passes import (A_MAX, CHECKSUM, EXCHANGE_POWERS, FORCE_SLOTS, KICK_POWERS, NEXT_SLOTS, NU_MAX, N_IN_WALL,
+                     N_OUT, ONE_PASS, ONLY_INVISCID, ONLY_VISCOUS, P_DELTA, P_PRES_IE, P_WALL_IE, P_XSPH, RHO_COMP,
+                     RHO_ERR, UPDATE_POWERS, V_MAX, WALL_DEPTH, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_SPS, WITH_XSPH)
 from .scene import WALL, WALL_SLIP
 from .terms import ETA2
 

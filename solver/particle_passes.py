@@ -9,11 +9,11 @@ import taichi as ti
 
 from . import eos, parallel, scheme, terms
 from . import kernel as K
-from .passes import (A_MAX, CHECKSUM, DISP2_MAX, EXCHANGE_POWERS, FORCE_SLOTS, KICK_POWERS, LEAPFROG_POWERS, NEXT_SLOTS, NU_MAX,
-                     N_IN_WALL, N_OUT, ONE_PASS, P_DELTA, P_DIVV, P_KGC, P_PRES, P_PRES_IE, P_VISC, P_WALL, P_WALL_IE,
-                     P_XSPH, Q_DIVV, Q_KGC, Q_PRES, Q_VISC, Q_WALL, RHO_COMP, RHO_ERR, R_DIVV, R_KGC, R_VISC,
-                     R_WALL, UPDATE_POWERS, V_MAX,
-                     WALL_DEPTH, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_KGC, WITH_SPS, WITH_XSPH)
+from .passes import (A_MAX, CHECKSUM, DISP2_MAX, EXCHANGE_POWERS, FORCE_SLOTS, KICK_POWERS, LEAPFROG_POWERS,
+                     NEXT_SLOTS, NU_MAX, N_IN_WALL, N_OUT, ONE_PASS, P_DELTA, P_DIVV, P_KGC, P_PRES, P_PRES_IE, P_VISC,
+                     P_WALL, P_WALL_IE, P_XSPH, Q_DIVV, Q_KGC, Q_PRES, Q_VISC, Q_WALL, RHO_COMP, RHO_ERR, R_DIVV, R_KGC,
+                     R_VISC, R_WALL, UPDATE_POWERS, V_MAX, WALL_DEPTH, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_KGC,
+                     WITH_SPS, WITH_XSPH)
 from .scene import WALL, WALL_SLIP
 from .terms import ETA2
 

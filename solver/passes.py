@@ -56,7 +56,7 @@ KICK_POWERS = (P_VISC, Q_VISC, P_DIVV, Q_DIVV, P_WALL, Q_WALL)
 LEAPFROG_POWERS = (R_VISC, R_DIVV, R_WALL)
 # the density-rate and XSPH powers of the update (symplectic) or of the Verlet advance
 UPDATE_POWERS = (P_WALL_IE, P_DELTA, P_XSPH)
-# the Euler kick's exchange (the update pass only: symplectic Euler, and the Verlet scheme's Euler steps)
+# symplectic Euler's exchange (the update pass; left at 0 on the Verlet scheme's Euler steps)
 EXCHANGE_POWERS = (P_PRES, Q_PRES, P_PRES_IE)
 
 

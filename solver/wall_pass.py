@@ -171,7 +171,7 @@ class WallPass:
         no-slip ghost velocity of both (walls.ghost_velocity). with_xs: the fluid moves with v + eps x^ (XSPH),
         and the dbc walls' continuity sees that velocity, so that a drift into the wall compresses it. Where
         skip, a particle that stays dry is left as it is (wall_skip in __init__). old_x: the continuity at the
-        fluid's positions of step n (_walls)."""
+        mean of the fluid's positions of steps n and n+1 (_walls)."""
         model = self.wall_models[mode]  # compile-time: mode is a template argument
         c = self.wall_cells[k]
         w0, w1 = self.wgrid.cell_start[c] + self.nf, self.wgrid.cell_start[c + 1] + self.nf

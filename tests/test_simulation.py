@@ -61,6 +61,19 @@ def test_pair_forces_conserve_momentum(method):
     assert np.abs(sim.snapshot().v - s0.v).max() > 1e-4
 
 
+def standing_wave(integrator, steps_a_period=None, method="sph"):
+    """A standing sound wave v = U sin(k x) in a periodic box (32 particles a wavelength, U = 0.01 m/s), at
+    water's viscosity without density diffusion, at the adaptive dt or at a fixed one of a period /
+    steps_a_period; returns the Simulation and the period."""
+    n_wave, U = 32, 0.01
+    k = 2 * np.pi / (n_wave * 0.01)
+    sc = scene.periodic_box((n_wave, 8), dx=0.01, velocity=lambda x: np.stack([U * np.sin(k * x[:, 0]), 0 * x[:, 0]], 1))
+    period = n_wave * sc.dx / sc.c0
+    dt_fixed = None if steps_a_period is None else period / steps_a_period
+    return Simulation(sc, Params(method=method, visc_mult=1.0, delta_sph=0.0, integrator=integrator,
+                                 dt_fixed=dt_fixed)), period
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("method", ["sph", "xsph", "present"])
 @pytest.mark.parametrize("integrator", ["symplectic", "verlet"])
@@ -73,17 +86,14 @@ def test_a_standing_sound_wave_conserves_energy(method, integrator):
     moves the period. The Verlet scheme (3.7), with an Euler step every 40 steps and the
     steps shortened to land on the outputs, is off by -0.09 % at T, -0.12 % at 2T, -0.24 % at 4T (sph; +0.56,
     +0.58 and +1.2 % with its Euler step in forward Euler)."""
-    n_wave, U = 32, 0.01
-    k = 2 * np.pi / (n_wave * 0.01)
-    sc = scene.periodic_box((n_wave, 8), dx=0.01, velocity=lambda x: np.stack([U * np.sin(k * x[:, 0]), 0 * x[:, 0]], 1))
-    sim = Simulation(sc, Params(method=method, visc_mult=1.0, delta_sph=0.0, integrator=integrator))
+    sim, period = standing_wave(integrator, method=method)
+    sc = sim.scene
 
     def energies():
         s = sim.snapshot()
         return kinetic_energy(s, sc.mass), sc.mass * internal_energy(s.rho.astype(np.float64), sc.rho0, sc.B).sum()
 
     e0 = sum(energies())
-    period = n_wave * sc.dx / sc.c0
     kinetic = []
     for i in range(1, 41):
         sim.advance_to(i * period / 20)
@@ -91,18 +101,6 @@ def test_a_standing_sound_wave_conserves_energy(method, integrator):
         if i % 20 == 0:
             assert abs(sum(energies()) / e0 - 1) < (1e-3 if integrator == "symplectic" else 2e-3)
     assert min(kinetic) < 0.01 * e0  # at quarter periods all of it is internal energy
-
-
-def standing_wave(integrator, steps_a_period):
-    """A standing sound wave v = U sin(k x) in a periodic box (32 particles a wavelength, U = 0.01 m/s), sph at
-    water's viscosity without density diffusion, at a fixed dt of a period / steps_a_period; returns the
-    Simulation and the period."""
-    n_wave, U = 32, 0.01
-    k = 2 * np.pi / (n_wave * 0.01)
-    sc = scene.periodic_box((n_wave, 8), dx=0.01, velocity=lambda x: np.stack([U * np.sin(k * x[:, 0]), 0 * x[:, 0]], 1))
-    period = n_wave * sc.dx / sc.c0
-    return Simulation(sc, Params(method="sph", visc_mult=1.0, delta_sph=0.0, integrator=integrator,
-                                 dt_fixed=period / steps_a_period)), period
 
 
 @pytest.mark.slow
