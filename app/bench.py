@@ -271,15 +271,16 @@ def bench_speed(out: Path, quick: bool, methods, threads, fresh: bool, quiet: bo
                                                                integrator=integrator, repeats=REPEATS))
             rows.append(rec)
             _say(quiet, f"speed 3D {m:8s} {integrator} N = {rec['n_fluid']:7d}: {rec['particle_steps_per_s'] / 1e6:.2f} M/s")
-    # cost per phase at one size, rendering included
+    # cost per phase at one size, rendering included: present's (the quick sweep: of the first method asked for)
     sc = scenes2d[min(1, len(scenes2d) - 1)] if scenes2d else _developed_2d([1], cache)[0]
-    name = f"phases_2d_{sc.n_fluid}_t{threads}{tag}"
+    phased = methods[0] if quick else "present"
+    name = f"phases_2d_{sc.n_fluid}_t{threads}{tag}" + (f"_{phased}" if phased != "present" else "")
     phases = cells.get(name)
     if phases is None:
-        rec = _measure(sc, "present", 10 if quick else 60, 0, True, threads, profile=True, integrator=integrator)
+        rec = _measure(sc, phased, 10 if quick else 60, 0, True, threads, profile=True, integrator=integrator)
         phases = dict(rec["phase_ms"])
         phases["render"] = 1e3 * _render_time(sc)
-        phases["n_fluid"] = sc.n_fluid
+        phases["n_fluid"], phases["method"] = sc.n_fluid, phased
         cells.put(name, phases)
     comp = cells.get("compile") if not quick else None
     if comp is None and not quick:

@@ -40,7 +40,8 @@ def speed(path, rows, phases):
     names = [k for k in ("prepass", "forces", "update", "sort", "render") if k in phases]
     ax3.bar(names, [phases[k] for k in names], color="0.5")
     ax3.set_ylabel("ms per step (render: per frame)")
-    ax3.set_title(f"cost per phase, present, 2D, {phases.get('n_fluid', '?')} fluid particles")
+    method, n = phases.get("method", "present"), phases.get("n_fluid", "?")
+    ax3.set_title(f"cost per phase, {method}, 2D, {n} fluid particles")
     fig.tight_layout()
     _save(fig, path)
 

@@ -1,4 +1,5 @@
-"""Tait equation of state (solver/eos.py): the internal energy of the energy tests (test_simulation.py)."""
+"""Tait equation of state (solver/eos.py): the internal energy of the energy tests (test_integrator.py,
+test_energy.py)."""
 import numpy as np
 
 from solver.eos import internal_energy

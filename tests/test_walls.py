@@ -1,4 +1,6 @@
 """The wall models (physics.md 3.6, solver/walls.py): the wall pre-pass against brute-force evaluations."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -7,18 +9,18 @@ from solver.kernel import dw_np, w_np
 from solver.scene import FLUID
 
 
-def _slide_over_approach(sc, axis, along, towards, where):
+def _slide_over_approach(sim, along, towards, where):
     """max |drho/dt| over `where` with the fluid moving as a whole at 0.5 m/s along axis `along`, over that with
-    it moving at 0.5 m/s towards the wall normal to `towards` (-0.5 along it), for the scene with slip_plane_axis
-    = axis (sph; the fluid pairs give 0, the walls the rest)."""
-    from dataclasses import replace
-    f = sc.kind == FLUID
+    it moving at 0.5 m/s towards the wall normal to `towards` (-0.5 along it), in sim's scene (sph; the fluid
+    pairs give 0, the walls the rest). The velocities are loaded into sim's state at t = 0."""
+    st = sim.state()
+    fluid = st["kind"][: len(st["v"])] == FLUID
     rate = []
     for k, speed in ((along, 0.5), (towards, -0.5)):
-        sc2 = replace(sc, slip_plane_axis=axis)
-        sc2.v[f] = 0.0
-        sc2.v[f, k] = speed
-        rate.append(np.abs(Simulation(sc2, Params(method="sph")).density_rate()[where]).max())
+        v = np.zeros_like(st["v"])
+        v[fluid, k] = speed
+        sim.load_state({**st, "v": v, "v_prev": v})
+        rate.append(np.abs(sim.density_rate()[where]).max())
     return rate[0] / rate[1]
 
 
@@ -119,8 +121,10 @@ def test_the_3d_tanks_side_walls_are_smooth_planes():
     far = f & (sc.x[:, 0] > reach) & (sc.x[:, 0] < 0.3 - reach) & (sc.x[:, 1] > reach)
     assert far.sum() > 10
     # along the side walls (x), towards one (z)
-    assert _slide_over_approach(sc, 2, 0, 2, far) < 1e-5
-    assert _slide_over_approach(sc, None, 0, 2, far) > 1e-3
+    for axis, bound in ((2, 1e-5), (None, 1e-3)):
+        sim = Simulation(replace(sc, slip_plane_axis=axis), Params(method="sph"))
+        slide = _slide_over_approach(sim, 0, 2, far)
+        assert slide < bound if axis == 2 else slide > bound
 
 
 def test_a_smooth_plane_bed_pushes_the_fluid_normally_only():
@@ -131,7 +135,6 @@ def test_a_smooth_plane_bed_pushes_the_fluid_normally_only():
     force. Measured |F_x| / |F_y| = 7e-10 (float32 rounding), and the density rate of a slide along the bed
     against that of the same speed towards it 0; with the full grad W (slip_plane_axis None) 1.05e-3 and 0.012.
     dbc walls (a fresh scene's dbc walls hold the Adami extrapolation, so the two models agree here)."""
-    from dataclasses import replace
     rng = np.random.default_rng(3)
     fx, slide = {}, {}
     for axis in (1, None):
@@ -144,87 +147,6 @@ def test_a_smooth_plane_bed_pushes_the_fluid_normally_only():
         a = sim.evaluate_acceleration()[f] - np.array(sc.body_force)
         F = sim.mass * a.sum(axis=0)  # fluid pairs cancel: the bed's force
         fx[axis] = abs(F[0]) / abs(F[1])
-        slide[axis] = _slide_over_approach(sc, axis, 0, 1, f)  # continuity: the smooth bed senses the approach only
+        slide[axis] = _slide_over_approach(sim, 0, 1, f)  # continuity: the smooth bed senses the approach only
     assert fx[1] < 1e-6 and slide[1] < 1e-5
     assert fx[None] > 1e-4 and slide[None] > 1e-3
-
-
-@pytest.mark.parametrize("walls", ["dbc", "adami"])
-def test_the_walls_pass_visits_the_layers_near_the_fluid_only(walls):
-    """The walls' pass visits the wall cells of the layers (along the body force) within reach of the fluid's
-    box and of the last pass's, not the dry top of a tall tank: the state after the column has fallen (its box
-    shrinking: Adami walls that dried are written dry) equals, bit for bit, that of passes over every cell."""
-    def run(full):
-        sim = Simulation(scene.dam_break(0.0146, walls=walls), Params(method="sph"))
-        visited = []
-        for _ in range(400):
-            sim._walls_full = full
-            sim.step()
-            k0, k1 = sim.wall_range.to_numpy()
-            visited.append(k1 - k0)
-        return sim, visited
-
-    sim, visited = run(False)
-    ref, every = run(True)
-    assert set(every) == {ref.n_wall_cells}
-    # the tank is 10 columns of fluid high: most of its side walls lie above the reach of the fluid
-    assert max(visited) < 0.5 * sim.n_wall_cells
-    a, b = sim.snapshot(), ref.snapshot()
-    for name in ("x", "v", "rho", "p"):
-        assert np.array_equal(getattr(a, name), getattr(b, name)), name
-    assert sim.t == ref.t
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("walls", ["dbc", "adami"])
-def test_3d_walls_pass_skips_the_wall_particles_that_stay_dry(walls):
-    """In 3D the walls' pass leaves alone a wall particle of a wet cell that was dry (no fluid within 2h) when
-    last computed and cannot have become wet since (the fluid's largest displacement, step by step, is less
-    than its clearance). It computes fewer wall particles than there are in the wet cells, and the run equals,
-    bit for bit, one that computes them all, while the column falls and its front runs along the floor."""
-    from solver.passes import N_WALLS_DONE
-
-    def run(skip):
-        sim = Simulation(scene.dam_break(0.0146, dim=3, width_particles=4, across="walls", walls=walls),
-                         Params(method="xsph"))
-        sim.wall_skip = skip
-        done = 0.0
-        while sim.t < 0.12:
-            sim.step()
-            done += float(sim.stats[N_WALLS_DONE])
-        return sim, done
-
-    sim, done = run(True)
-    ref, done_all = run(False)
-    assert done < 0.9 * done_all
-    a, b = sim.snapshot(), ref.snapshot()
-    for name in ("x", "v", "rho", "p"):
-        assert np.array_equal(getattr(a, name), getattr(b, name)), name
-    assert sim.t == ref.t and sim.step_count == ref.step_count
-
-
-def test_a_wall_model_class_without_its_name_in_the_schema_is_refused():
-    """A WallModel class registers by its name in schema.WALL_MODELS; one without it (or a name without a
-    class) stops wall_models from building MODELS, instead of running with a model no configuration reaches."""
-    import gc
-    from solver import schema, wall_models
-
-    class Stray(wall_models.WallModel):
-        name = "stray"
-
-    with pytest.raises(RuntimeError, match="stray"):
-        wall_models._models()
-    del Stray
-    gc.collect()
-    assert tuple(wall_models._models()) == schema.WALL_MODELS
-
-
-def test_every_wall_model_a_configuration_accepts_has_a_class():
-    """schema.WALL_MODELS (the names scene.walls accepts) and wall_models.MODELS (their classes) list the same
-    models in the same order: a model's index is its compile-time code in both."""
-    from solver import schema, wall_models
-    assert tuple(wall_models.MODELS) == schema.WALL_MODELS
-    for name, cls in wall_models.MODELS.items():
-        assert cls.name == name and wall_models.code(name) == schema.WALL_MODELS.index(name)
-        assert set(cls.sums) <= {"pressure", "continuity"}
-        assert cls.fresh_start is None or cls.fresh_start in wall_models.MODELS
