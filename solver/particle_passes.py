@@ -7,7 +7,7 @@ that both agree).
 """
 import taichi as ti
 
-from . import eos, parallel, scheme, terms
+from . import eos, parallel, scheme, terms, vec, walls
 from . import kernel as K
 from .passes import (A_MAX, CHECKSUM, DISP2_MAX, EXCHANGE_POWERS, FORCE_SLOTS, KICK_POWERS, LEAPFROG_POWERS,
                      NEXT_SLOTS, NU_MAX, N_IN_WALL, N_OUT, ONE_PASS, P_DELTA, P_DIVV, P_KGC, P_PRES, P_PRES_IE, P_VISC,
@@ -180,6 +180,11 @@ class ParticlePasses:
             a_div = ti.Vector.zero(float, self.dim)
             if dv != 0:
                 a_div = terms.div_v_term(va, D, inv_rho_a)
+            a_wall = ap - ap_f
+            if ti.static(self.contact_k > 0.0):  # the faces' contact potential (3.6), one of the walls' forces
+                a_c = self._wall_contact(self.x[a])
+                ap += a_c
+                a_wall += a_c
             acc = ap + av + a_div
             self.drho[a] = D + D_diff
             if ti.static(force_options & WITH_DELTA):
@@ -196,7 +201,7 @@ class ParticlePasses:
             ti.atomic_max(self.red[V_MAX][None], va.norm())
             ti.atomic_max(self.red[NU_MAX][None], self.nu_t[a])
             # the terms the audit books, per particle, in the kick (_book_kick)
-            self.a_visc[a], self.a_divv[a], self.a_wall[a], self.drho_wall[a] = av, a_div, ap - ap_f, D - D_f
+            self.a_visc[a], self.a_divv[a], self.a_wall[a], self.drho_wall[a] = av, a_div, a_wall, D - D_f
             if ti.static(not force_options & ONE_PASS):  # symplectic Euler's exchange (3.4.2): the pressure force
                 self.a_pres[a] = ap_f - ak  # between fluid particles, the part continuity balances (4.5)
             if ti.static(force_options & WITH_KGC):  # the correction's work: not balanced by continuity's (4.5)
@@ -385,6 +390,33 @@ class ParticlePasses:
                 d_in = ti.min(d_in, ti.min(x1[k] - lo[k], hi[k] - x1[k]))
             depth = ti.max(depth, d_in)
         return depth
+
+    @ti.func
+    def _wall_contact(self, x: ti.template()):
+        """The acceleration of the faces' contact potential at x (walls.contact_acceleration, physics.md 3.6), summed
+        over the walls' solid regions. x a ti.Vector, or a list of lane vectors (lanes.py): a list back."""
+        if ti.static(not vec.of_lanes(x)):
+            acc = ti.Vector.zero(float, self.dim)
+            for lo, hi in ti.static(self.solids):
+                acc += ti.Vector(self._solid_contact(x, lo, hi))
+            return acc
+        else:
+            acc = self._sum_zero(self.dim)
+            for lo, hi in ti.static(self.solids):
+                self._sum_add(acc, self._solid_contact(x, lo, hi))
+            return acc
+
+    @ti.func
+    def _solid_contact(self, x: ti.template(), lo: ti.template(), hi: ti.template()):
+        """walls.contact_acceleration of one solid region [lo, hi]: its depth d_in at x (the distance to its nearest
+        face, as _wall_depth; negative outside) and that face's outward normal, as a list of components."""
+        dim = ti.static(self.dim)
+        d_in = ti.min(x[0] - lo[0], hi[0] - x[0])
+        for k in ti.static(range(1, dim)):
+            d_in = ti.min(d_in, ti.min(x[k] - lo[k], hi[k] - x[k]))
+        n_out = [ti.select(d_in == x[j] - lo[j], -1.0, ti.select(d_in == hi[j] - x[j], 1.0, 0.0))
+                 for j in ti.static(range(dim))]
+        return walls.contact_acceleration(ti.static(self.contact_k), d_in + ti.static(self.contact_skin), n_out)
 
     @ti.func
     def _reset_stats(self, slots: ti.template()):

@@ -54,7 +54,7 @@ import time
 import numpy as np
 import taichi as ti
 
-from . import backend, eos, wall_models
+from . import backend, eos, wall_models, walls
 from . import wall_function as wfn
 from . import kernel as K
 from .audit import EnergyAudit
@@ -148,6 +148,11 @@ class Simulation(ParticleState, WallPass, ParticlePasses, LanePasses, Readouts):
         # the wall models (solver/wall_models.py), each bound to this simulation; the scene's is wall_model, a code
         self.wall_models = wall_models.bound(self)
         self.wall_model = wall_models.code(scene.walls)
+        # compile-time: the faces' contact potential (walls.contact_acceleration, 3.6): its stiffness k [1/s^2], 0
+        # where the scene's wall model has none, and its skin [m]
+        contact = self.wall_models[self.wall_model].contact and bool(self.solids)
+        self.contact_k = (walls.CONTACT_FREQUENCY * self.c0 / self.h) ** 2 if contact else 0.0
+        self.contact_skin = walls.CONTACT_SKIN * float(scene.dx)
         # compile-time: the axis normal to the smooth plane of the WALL_SLIP particles, -1 for none (3.6)
         self.slip_axis = -1 if scene.slip_plane_axis is None else int(scene.slip_plane_axis)
         self.nf = self.n_fluid

@@ -19,6 +19,7 @@ the fields and the constants; a fresh dbc scene runs one pass of adami's). What 
     written_dry   a wall cell that dries is computed once more: its dry state is not its last wet one
     fresh_start   the model whose state a fresh scene's walls start from, None for its own (dbc: adami's
                   hydrostatic extrapolation, then one pass of its own for p_w = EOS(rho_w))
+    contact       the faces' contact potential acts on the fluid (walls.contact_acceleration, 3.6)
 """
 import numpy as np
 import taichi as ti
@@ -30,6 +31,8 @@ from .schema import WALL_MODELS
 
 class WallModel:
     """What every model has: the Simulation it serves (its fields and constants, read at compile time)."""
+
+    contact = False
 
     def __init__(self, sim):
         self.sim = sim
@@ -95,6 +98,7 @@ class Summation(Dbc):
     name = "summation"
     written_dry = True  # a dry wall has its walls' sum alone
     fresh_start = None
+    contact = True  # a film under tension is held off the face by the contact potential alone (3.6)
 
     @ti.func
     def pressure(self, rho):

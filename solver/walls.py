@@ -11,9 +11,18 @@ Both, for the viscous terms of no-slip walls:
     v_w   = 2 v_wall - sum_f v_f W_wf / sum_f W_wf
 Summation walls (physics.md 3.6): the wall particle's density is the kernel sum over its fluid and wall
 neighbours, rho_w = sum_b m W_wb, a function of the positions, so that its stored energy m e(rho_w) is the
-potential of the fluid-wall pressure force; p_w = EOS(rho_w) clamped at 0. A dry wall has its walls' sum.
+potential of the fluid-wall pressure force; p_w = EOS(rho_w) clamped at 0. A dry wall has its walls' sum. Their
+faces push a fluid particle within the skin s off by the potential U = k max(d_in + s, 0)^2 / 2 per unit mass.
 """
 import taichi as ti
+
+from . import vec
+
+# the faces' contact potential of summation walls (physics.md 3.6): it acts within CONTACT_SKIN dx of a face, with
+# the stiffness k = (CONTACT_FREQUENCY c0 / h)^2, so that omega dt = CONTACT_FREQUENCY cfl at the acoustic step
+# (physics.md 3.6 says why not stiffer)
+CONTACT_SKIN = 0.25
+CONTACT_FREQUENCY = 1.0
 
 
 @ti.func
@@ -37,6 +46,14 @@ def summation_density(fluid_sum, wall_sum):
     the positions alone, so that the wall's stored energy m e(rho_w) is a potential of the pair force (summation
     walls, physics.md 3.6)."""
     return fluid_sum + wall_sum
+
+
+@ti.func
+def contact_acceleration(k, overlap, n_out: ti.template()):
+    """dv_a/dt += k max(overlap, 0) n_out: the force of the potential U = k max(overlap, 0)^2 / 2 per unit mass, overlap
+    = d_in + s the depth inside a wall's solid region plus the skin s, n_out the nearest face's outward normal
+    (physics.md 3.6); n_out and overlap scalars or lane vectors."""
+    return vec.scale(k * ti.max(overlap, 0.0), n_out)
 
 
 @ti.func

@@ -101,6 +101,18 @@ def test_lane_forces_equal_the_pass_over_particles(method, delta_sph, integrator
         assert np.abs(ref["drho_diff"]).max() > 1.0
 
 
+def test_lane_forces_with_the_contact_potential_of_summation_walls():
+    """The faces' contact potential (summation walls, physics.md 3.6) in both families: a jittered column moved
+    0.35 dx towards the left wall and the bed, its first column and row inside the skin."""
+    sc = scene.dam_break(0.0073, walls="summation")
+    sc.x[sc.kind == FLUID] -= 0.35 * sc.dx
+    sim = Simulation(_jitter(sc, 7), Params(method="xsph", integrator="verlet"))
+    assert sim.lanes_capable and sim.contact_k > 0.0
+    ref, got = _force_sums(sim, sim._forces), _force_sums(sim, sim._forces_lanes)
+    _close(got, ref)
+    assert np.abs(ref["a_wall"]).max() > 0.05 * sim.contact_k * sc.dx  # the potential acts
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("integrator", ["verlet", "symplectic"])
 def test_lane_forces_on_a_periodic_axis(integrator):

@@ -150,3 +150,47 @@ def test_a_smooth_plane_bed_pushes_the_fluid_normally_only():
         slide[axis] = _slide_over_approach(sim, 0, 1, f)  # continuity: the smooth bed senses the approach only
     assert fx[1] < 1e-6 and slide[1] < 1e-5
     assert fx[None] > 1e-4 and slide[None] > 1e-3
+
+
+def _contact_np(sc, x, k, skin):
+    """walls.contact_acceleration summed over sc.solids at the positions x (numpy): each region's depth d_in
+    (negative outside) and the outward normal of its nearest face."""
+    acc = np.zeros_like(x)
+    for lo, hi in sc.solids:
+        lo, hi = np.asarray(lo), np.asarray(hi)
+        faces = np.concatenate([x - lo, hi - x], axis=1)  # depth past each face: lo faces, then hi faces
+        j = faces.argmin(axis=1)
+        n_out = np.zeros_like(x)
+        n_out[np.arange(len(x)), j % sc.dim] = np.where(j < sc.dim, -1.0, 1.0)
+        acc += k * np.maximum(faces.min(axis=1) + skin, 0.0)[:, None] * n_out
+    return acc
+
+
+@pytest.mark.parametrize("column_cells", [20, 12])  # 800 fluid particles: the lanes; 480: the passes over particles
+def test_summation_walls_push_the_fluid_within_the_skin_by_the_contact_potential(column_cells, monkeypatch):
+    """The faces' contact potential of summation walls (walls.contact_acceleration, physics.md 3.6): a column
+    moved 0.35 dx towards the left wall and the bed, so that its first column and row lie 0.15 dx off the faces,
+    0.1 dx inside the skin of dx/4. Its acceleration less that of the same scene with the potential off is
+    k (d_in + s) n_out, k = (c0/h)^2, on those particles only (both at the corner), and 0 elsewhere."""
+    from solver import walls as W
+    sc = scene.dam_break(0.0073, column_width=column_cells * 0.0073, walls="summation")
+    f = sc.kind == FLUID
+    sc.x[f] -= 0.35 * sc.dx
+    sim = Simulation(sc, Params(method="sph"))
+    assert sim.lanes == (column_cells == 20)
+    assert sim.contact_k == pytest.approx((W.CONTACT_FREQUENCY * sc.c0 / sc.h) ** 2)
+    a = sim.evaluate_acceleration()[f]
+    monkeypatch.setattr(W, "CONTACT_FREQUENCY", 0.0)
+    off = Simulation(sc, Params(method="sph"))
+    assert off.contact_k == 0.0
+    expected = _contact_np(sc, sc.x[f], sim.contact_k, W.CONTACT_SKIN * sc.dx)
+    pushed = np.abs(expected).max(axis=1) > 0
+    assert pushed.sum() == 40 + column_cells - 1  # the first column and the first row
+    np.testing.assert_allclose(expected[pushed].max(), sim.contact_k * 0.1 * sc.dx, rtol=1e-3)
+    np.testing.assert_allclose(a - off.evaluate_acceleration()[f], expected, atol=2e-4 * np.abs(expected).max())
+
+
+def test_dbc_and_adami_walls_have_no_contact_potential():
+    """Only summation walls hold a film off the face by the contact potential (wall_models.WallModel.contact)."""
+    for walls in ("dbc", "adami"):
+        assert Simulation(scene.dam_break(0.0146, walls=walls), Params(method="sph")).contact_k == 0.0
