@@ -27,3 +27,10 @@ def test_every_wall_model_a_configuration_accepts_has_a_class():
         assert cls.name == name and wall_models.code(name) == schema.WALL_MODELS.index(name)
         assert set(cls.sums) <= {"pressure", "continuity"}
         assert cls.fresh_start is None or cls.fresh_start in wall_models.MODELS
+
+
+def test_only_summation_walls_have_the_contact_potential():
+    """The faces' contact potential (physics.md 3.6) is compiled in for the models that declare it: summation
+    walls only (tests/test_walls.py checks its force and that a Simulation without it has contact_k = 0)."""
+    from solver import wall_models
+    assert [name for name, cls in wall_models.MODELS.items() if cls.contact] == ["summation"]

@@ -188,9 +188,3 @@ def test_summation_walls_push_the_fluid_within_the_skin_by_the_contact_potential
     assert pushed.sum() == 40 + column_cells - 1  # the first column and the first row
     np.testing.assert_allclose(expected[pushed].max(), sim.contact_k * 0.1 * sc.dx, rtol=1e-3)
     np.testing.assert_allclose(a - off.evaluate_acceleration()[f], expected, atol=2e-4 * np.abs(expected).max())
-
-
-def test_dbc_and_adami_walls_have_no_contact_potential():
-    """Only summation walls hold a film off the face by the contact potential (wall_models.WallModel.contact)."""
-    for walls in ("dbc", "adami"):
-        assert Simulation(scene.dam_break(0.0146, walls=walls), Params(method="sph")).contact_k == 0.0
