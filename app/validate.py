@@ -386,13 +386,17 @@ def _res_title(runs) -> str:
     return ", ".join(f"{1000 * d:g}" for d in dxs) + " mm"
 
 
+# the colours of entries with keys of their own: matplotlib's cycle without the methods' red, blue and green
+VARIANT_COLOURS = ("tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
+
+
 def _colour(r, runs):
-    """The method's colour for a plain entry; entries with keys of their own take the next colours of the cycle."""
+    """The method's colour for a plain entry; entries with keys of their own take VARIANT_COLOURS in turn."""
     labels = list(dict.fromkeys(q["label"] for q in runs))
     if r["label"] == r["method"]:
         return METHOD_COLOURS.get(r["method"])
     variants = [lab for lab in labels if "+" in lab]
-    return f"C{(3 + variants.index(r['label'])) % 10}"
+    return VARIANT_COLOURS[variants.index(r["label"]) % len(VARIANT_COLOURS)]
 
 
 def _status_note(r) -> str:

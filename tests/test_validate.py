@@ -138,3 +138,15 @@ def test_bad_input_exits_2_with_one_line(tmp_path, capsys):
     assert main_validate(["dambreak", "--out", str(tmp_path / "full")]) == 2
     _one_line_error(capsys, "--out", "--overwrite")
     assert not (tmp_path / "v").exists()  # nothing was written for bad input
+
+
+def test_every_entry_of_a_plot_has_a_colour_of_its_own():
+    """The plots tell the entries apart by colour (the line style is the dx): a method's own colour for a plain
+    entry, and for METHOD+KEY=VALUE entries colours that no method has."""
+    from matplotlib.colors import to_rgb
+
+    from app.validate import _colour
+    labels = ["sph", "sph+delta_sph=0.1", "xsph", "xsph+delta_sph=0.1", "present", "present+delta_sph=0"]
+    runs = [{"label": lab, "method": lab.split("+")[0]} for lab in labels]
+    colours = [to_rgb(_colour(r, runs)) for r in runs]  # "C3" and "tab:red" are the same red
+    assert len(set(colours)) == len(labels), colours
