@@ -29,6 +29,8 @@ FROZEN_WHITE = 0.55  # a frozen (diverged) panel is blended this far towards whi
 
 # matplotlib colours of the methods in every plot
 METHOD_COLOURS = {"sph": "tab:red", "xsph": "tab:blue", "present": "tab:green"}
+# the validation plots' entries with keys of their own (METHOD+KEY=VALUE): the cycle without the methods' colours
+VARIANT_COLOURS = ("tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
 
 
 def colormap(values, vmax: float) -> np.ndarray:

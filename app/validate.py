@@ -50,7 +50,7 @@ from solver.errors import ConfigError
 
 from . import exits, guards, schedule
 from .argbase import Parser, check_positive, cpu_count
-from .colours import METHOD_COLOURS, pyplot, run_label
+from .colours import METHOD_COLOURS, VARIANT_COLOURS, pyplot, run_label
 from .fileio import atomic_write_text, json_text, save_figure
 from .validate_runs import collect, command, overridden, prepare, runs
 
@@ -384,10 +384,6 @@ def _styles(runs):
 def _res_title(runs) -> str:
     dxs = sorted({r["dx"] for r in runs}, reverse=True)
     return ", ".join(f"{1000 * d:g}" for d in dxs) + " mm"
-
-
-# the colours of entries with keys of their own: matplotlib's cycle without the methods' red, blue and green
-VARIANT_COLOURS = ("tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
 
 
 def _colour(r, runs):

@@ -385,11 +385,17 @@ class ParticlePasses:
         nearest face, 0 outside every region. x1 a ti.Vector, or a list of lane vectors (lanes.py)."""
         depth = x1[0] * 0.0
         for lo, hi in ti.static(self.solids):
-            d_in = ti.min(x1[0] - lo[0], hi[0] - x1[0])
-            for k in ti.static(range(1, self.dim)):
-                d_in = ti.min(d_in, ti.min(x1[k] - lo[k], hi[k] - x1[k]))
-            depth = ti.max(depth, d_in)
+            depth = ti.max(depth, self._solid_depth(x1, lo, hi))
         return depth
+
+    @ti.func
+    def _solid_depth(self, x: ti.template(), lo: ti.template(), hi: ti.template()):
+        """The depth d_in of x inside the solid region [lo, hi]: the distance to its nearest face, negative
+        outside."""
+        d_in = ti.min(x[0] - lo[0], hi[0] - x[0])
+        for k in ti.static(range(1, self.dim)):
+            d_in = ti.min(d_in, ti.min(x[k] - lo[k], hi[k] - x[k]))
+        return d_in
 
     @ti.func
     def _wall_contact(self, x: ti.template()):
@@ -408,12 +414,10 @@ class ParticlePasses:
 
     @ti.func
     def _solid_contact(self, x: ti.template(), lo: ti.template(), hi: ti.template()):
-        """walls.contact_acceleration of one solid region [lo, hi]: its depth d_in at x (the distance to its nearest
-        face, as _wall_depth; negative outside) and that face's outward normal, as a list of components."""
+        """walls.contact_acceleration of one solid region [lo, hi]: its depth d_in at x (_solid_depth) and the outward
+        normal of the face that sets it, as a list of components."""
         dim = ti.static(self.dim)
-        d_in = ti.min(x[0] - lo[0], hi[0] - x[0])
-        for k in ti.static(range(1, dim)):
-            d_in = ti.min(d_in, ti.min(x[k] - lo[k], hi[k] - x[k]))
+        d_in = self._solid_depth(x, lo, hi)
         n_out = [ti.select(d_in == x[j] - lo[j], -1.0, ti.select(d_in == hi[j] - x[j], 1.0, 0.0))
                  for j in ti.static(range(dim))]
         return walls.contact_acceleration(ti.static(self.contact_k), d_in + ti.static(self.contact_skin), n_out)
