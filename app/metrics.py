@@ -144,6 +144,13 @@ def wall_gaps(x_fluid: np.ndarray, dx: float, h: float, face: float, bed: float 
     return {"bed": gap_bed, "far": gap_far, "contact_height": float(contact)}
 
 
+def time_mean(t, v, window) -> float:
+    """The mean of the finite samples v(t) with t in [window[0], window[1]] (ends included); nan without any."""
+    t, v = np.asarray(t, float), np.asarray(v, float)
+    keep = (t >= window[0] - 1e-9) & (t <= window[1] + 1e-9) & np.isfinite(v)
+    return float(np.mean(v[keep])) if keep.any() else float("nan")
+
+
 def kinetic_energy(snap, mass: float) -> float:
     """E_k = 1/2 m sum_fluid |v|^2 [J] (per metre of span in 2D)."""
     v = snap.v[snap.kind == FLUID_KIND]

@@ -52,7 +52,7 @@ from . import exits, guards, schedule
 from .argbase import Parser, check_positive, cpu_count
 from .colours import METHOD_COLOURS, VARIANT_COLOURS, pyplot, run_label
 from .fileio import atomic_write_text, json_text, save_figure
-from .validate_runs import collect, command, overridden, prepare, runs
+from .validate_runs import GAP_DT, GAP_WINDOW, collect, command, overridden, prepare, runs
 
 DEFAULT_METHODS = ("sph", "xsph", "present")
 DEFAULT_DXS = (0.00365,)
@@ -63,7 +63,7 @@ PANEL_HEADER_PX = 34
 CSV_COLUMNS = ["label", "method", "delta_sph", "div_v_term", "walls", "integrator", "dx", "n_fluid", "status",
                "t_reached", "rms_Z", "shift_T", "rms_Z_shifted", "rms_H", "shift_tau", "rms_H_shifted",
                "max_dE_pct", "max_closure_pct", "max_walls_pct", "work_div_v_pct", "n_lost", "n_in_wall_max",
-               "max_wall_depth_dx", "wall_s", "steps"]
+               "max_wall_depth_dx", "gap_bed", "gap_far", "wall_s", "steps"]
 OUTPUTS = (r"report\.md", r"validation\.csv", r"validation\.json", r"front\.png", r"height\.png", r"convergence\.png",
            r"energy\.png", r"panels_(sph|xsph|present)[a-z0-9_.=+-]*(_dx[0-9.e+-]+mm)?\.png")
 # the physics keys an entry may set (METHOD+KEY=VALUE): the live ones but the method and the viscosity
@@ -141,7 +141,7 @@ def run_one(cfg: dict, t_end: float, sample_dt: float, quiet: bool = True, guard
 
     from . import driver
     from .energyplot import budget_series, record_budget
-    from .metrics import column_height, front_x
+    from .metrics import column_height, front_x, time_mean, wall_gaps
 
     times = sample_times(t_end, sample_dt)
     setup = driver.start(cfg, renderer=False, guard=guard)
@@ -150,8 +150,11 @@ def run_one(cfg: dict, t_end: float, sample_dt: float, quiet: bool = True, guard
     method, dx = params.method, float(scene.dx)
     a, g = float(scene.info["column_width"]), float(scene.info["g"])
     L = float(scene.info["tank_length"])
+    face, h = float(scene.info["far_face"]), float(scene.h)
+    t_star = math.sqrt(g / float(scene.info["column_height"]))  # t* = t sqrt(g/H) of the gaps' window
     t0 = time.perf_counter()
     series = {"t": [], "front_x": [], "column_height": [], "runup": []}
+    gaps = {"t": [], "bed": [], "far": []}
     energy = budget_series()
     snaps = {}
 
@@ -166,6 +169,11 @@ def run_one(cfg: dict, t_end: float, sample_dt: float, quiet: bool = True, guard
         mirrored[:, 0] = L - mirrored[:, 0]
         series["runup"].append(column_height(mirrored, dx))
         record_budget(energy, sim)
+        if not gaps["t"] or sim.t >= gaps["t"][-1] + GAP_DT * (1 - 1e-6):  # every GAP_DT, or every sample if longer
+            gp = wall_gaps(xf, dx, h, face)
+            gaps["t"].append(float(sim.t))
+            gaps["bed"].append(gp["bed"])
+            gaps["far"].append(gp["far"])
         return sim.snapshot() if full else None
 
     status, message = "completed", ""
@@ -187,7 +195,9 @@ def run_one(cfg: dict, t_end: float, sample_dt: float, quiet: bool = True, guard
            "steps": int(sim.step_count), "compile_s": float(sim.compile_time),
            "visc_mult": float(params.effective_visc_mult), "cs": float(params.cs), "c0": float(scene.c0),
            "a": a, "g": g, "series": series, "energy": energy, "runup_max": _nanmax(series["runup"]),
-           "diffusion": params.diffusion_label(), "E0": float(sim.energy0)}
+           "diffusion": params.diffusion_label(), "E0": float(sim.energy0), "gaps": gaps,
+           "gap_bed": time_mean(np.multiply(gaps["t"], t_star), gaps["bed"], GAP_WINDOW),
+           "gap_far": time_mean(np.multiply(gaps["t"], t_star), gaps["far"], GAP_WINDOW)}
     rec.update(summarize(series["t"], series["front_x"], series["column_height"], a, g))
     rec.update(energy_summary(energy, sim.energy0, sim.max_wall_depth / dx, len(sim.lost)))
     rec["_snaps"] = snaps
@@ -339,6 +349,10 @@ def _f3(v) -> str:
     return f"{v:.3f}" if isinstance(v, float) and math.isfinite(v) else "-"
 
 
+def _f2(v) -> str:
+    return f"{v:.2f}" if isinstance(v, float) and math.isfinite(v) else "-"
+
+
 def report(results: dict) -> str:
     """report.md: the validation's tables in markdown, stamped with the command, the commit and the CPU."""
     runs = results["runs"]
@@ -360,15 +374,17 @@ def report(results: dict) -> str:
               "-v div v term's own work, the largest |closure error| (E - E0 - the sum of the works), the largest "
               "cumulative work of the walls, and the -v div v term's work at the end (docs/physics.md 3.4.2). Lost: "
               "particles taken out of the domain; in walls: the most fluid particles inside a wall's solid at a "
-              "sample, and the deepest any was at any step, in dx.", "",
-              "| entry | dx [mm] | rise | closure | walls | -v div v | lost | in walls | deepest [dx] | first above "
-              "0.5 % of E0 |", "|---|---|---|---|---|---|---|---|---|---|"]
+              "sample, and the deepest any was at any step, in dx. Gaps: how far the fluid keeps off the bed and off the "
+              "far wall after the impact, in dx (app.metrics.wall_gaps every 0.05 s, their time mean over t sqrt(g/H) "
+              f"in [{GAP_WINDOW[0]:g}, {GAP_WINDOW[1]:g}], H the column's height; 0.5 on a lattice at rest).", "",
+              "| entry | dx [mm] | rise | closure | walls | -v div v | lost | in walls | deepest [dx] | gap bed [dx] "
+              "| gap far wall [dx] | first above 0.5 % of E0 |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in runs:
         growth = ", ".join(f"{k.removeprefix('work_')} at {t:.2f} s" for k, t in sorted(r["growth"].items(),
                                                                                         key=lambda kv: kv[1])) or "-"
         lines.append(f"| {r['label']} | {1000 * r['dx']:g} | {r['max_dE_pct']:.3f} | {r['max_closure_pct']:.3f} | "
                      f"{r['max_walls_pct']:.3f} | {r['work_div_v_pct']:.3f} | {r['n_lost']} | {r['n_in_wall_max']} | "
-                     f"{r['max_wall_depth_dx']:.2f} | {growth} |")
+                     f"{r['max_wall_depth_dx']:.2f} | {_f2(r.get('gap_bed'))} | {_f2(r.get('gap_far'))} | {growth} |")
     lines += ["", "Figures: [front](front.png), [height](height.png), [energy](energy.png)"
               + (", [convergence](convergence.png)" if len({r['dx'] for r in runs}) >= 3 else "")
               + "; panels of the paper's instants: " + ", ".join(f"[{lab}](panels_{lab}.png)" for lab in

@@ -46,9 +46,9 @@ from . import guards, schedule
 from .argbase import check_positive
 from .colours import pyplot
 from .fileio import atomic_write_text, json_text, save_figure
-from .validate import (_check_dxs, _check_methods, _colour, _f3, _fmt, _run_config, _status_note, _styles,
+from .validate import (_check_dxs, _check_methods, _colour, _f2, _f3, _fmt, _run_config, _status_note, _styles,
                        energy_summary)
-from .validate_runs import collect, command, overridden, prepare, runs
+from .validate_runs import GAP_DT, GAP_WINDOW, collect, command, overridden, prepare, runs
 
 PRESET = "dambreak_pressure"
 PRESETS = (PRESET,)  # the presets `sph-app validate` runs this validation for
@@ -56,8 +56,6 @@ DEFAULT_METHODS = ("sph", "sph+delta_sph=0.1", "xsph", "xsph+delta_sph=0.1", "pr
 DEFAULT_H_OVER_DX = (40, 80)
 T_STAR_END = 7.0
 PROBE_DT = 1e-3  # s: P1 and the run-up
-GAP_DT = 0.05  # s: the wall gaps and the energy audit
-GAP_WINDOW = (3.0, 7.0)  # t*: the wall gaps' time mean
 CSV_COLUMNS = ["label", "method", "delta_sph", "walls", "integrator", "dx", "H_over_dx", "n_fluid", "status",
                "t_star_reached", "rms_P1", "n_P1", "rms_P1_early", "n_P1_early", "mean_P1", "peak_P1", "t_peak",
                "peak2_P1", "t_peak2", "runup_max", "t_runup", "gap_bed", "gap_far", "max_dE_pct", "max_closure_pct",
@@ -106,12 +104,6 @@ def default_dxs(cfg: dict) -> tuple:
     return tuple(cfg["scene"]["column_height"] / n for n in DEFAULT_H_OVER_DX)
 
 
-def _time_mean(t, v, window) -> float:
-    t, v = np.asarray(t, float), np.asarray(v, float)
-    keep = (t >= window[0] - 1e-9) & (t <= window[1] + 1e-9) & np.isfinite(v)
-    return float(np.mean(v[keep])) if keep.any() else float("nan")
-
-
 # ---------------------------------------------------------------- one run
 
 def run_one(cfg: dict, t_end: float, sample_dt: float, guard=None) -> dict:
@@ -121,7 +113,7 @@ def run_one(cfg: dict, t_end: float, sample_dt: float, guard=None) -> dict:
 
     from . import driver
     from .energyplot import budget_series, record_budget
-    from .metrics import GAP_REACH, runup_height, wall_gaps
+    from .metrics import GAP_REACH, runup_height, time_mean, wall_gaps
     from .reference import p1_summary
 
     times = schedule.output_times(t_end, sample_dt, "--sample-dt", schedule.MAX_SAMPLES)
@@ -175,8 +167,8 @@ def run_one(cfg: dict, t_end: float, sample_dt: float, guard=None) -> dict:
            "energy": energy,
            "runup_max": float(ru[i_ru]) if i_ru is not None else float("nan"),
            "t_runup": float(series["t_star"][i_ru]) if i_ru is not None else float("nan"),
-           "gap_bed": _time_mean(gaps["t_star"], gaps["bed"], GAP_WINDOW),
-           "gap_far": _time_mean(gaps["t_star"], gaps["far"], GAP_WINDOW)}
+           "gap_bed": time_mean(gaps["t_star"], gaps["bed"], GAP_WINDOW),
+           "gap_far": time_mean(gaps["t_star"], gaps["far"], GAP_WINDOW)}
     rec.update(p1_summary(series["t_star"], series["P1"]))
     rec.update(energy_summary(energy, sim.energy0, sim.max_wall_depth / dx, len(sim.lost)))
     return rec
@@ -266,10 +258,6 @@ def write_outputs(out: Path, results: dict) -> None:
     finest = min(r["dx"] for r in runs)
     plot_budgets(out / "energy.png", [r for r in runs if r["dx"] == finest],
                  f"Energy budget, pressure dam break dx = {1000 * finest:g} mm")
-
-
-def _f2(v) -> str:
-    return f"{v:.2f}" if isinstance(v, float) and math.isfinite(v) else "-"
 
 
 def report(results: dict) -> str:

@@ -9,6 +9,11 @@ import time
 from . import guards
 from .outdir import OutputFolder
 
+# both dam breaks' wall gaps (app.metrics.wall_gaps) after the impact: sampled every GAP_DT of physical time, and
+# time-averaged over t* = t sqrt(g/H) in GAP_WINDOW, H the column's height
+GAP_DT = 0.05  # s
+GAP_WINDOW = (3.0, 7.0)
+
 
 def overridden(o) -> str:
     """A --set override as typed: SECTION.KEY=VALUE."""

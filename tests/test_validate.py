@@ -90,6 +90,11 @@ def test_coarse_validation_all_methods(tmp_path):
         assert r["n_Z"] == 14  # every Table 2 point with Z <= 4 lies inside T <= 0.3 sqrt(2g/a) = 3.48
         assert r["rms_Z"] < bound, (m, r["rms_Z"])
         assert r["rms_H"] < 0.05, (m, r["rms_H"])  # measured 0.008-0.012
+        # the wall gaps every 0.05 s; 0.5 dx off the bed on the lattice start; their window (t* >= 3, t >= 0.52 s)
+        # lies beyond 0.3 s, so no time mean
+        assert r["gaps"]["t"] == pytest.approx([0.05 * k for k in range(7)], abs=1e-9)
+        assert r["gaps"]["bed"][0] == pytest.approx(0.5, abs=1e-3)
+        assert math.isnan(r["gap_bed"]) and math.isnan(r["gap_far"])
 
     with open(tmp_path / "validation.csv", newline="") as f:
         reader = csv.DictReader(f)
