@@ -188,3 +188,26 @@ def test_summation_walls_push_the_fluid_within_the_skin_by_the_contact_potential
     assert pushed.sum() == 40 + column_cells - 1  # the first column and the first row
     np.testing.assert_allclose(expected[pushed].max(), sim.contact_k * 0.1 * sc.dx, rtol=1e-3)
     np.testing.assert_allclose(a - off.evaluate_acceleration()[f], expected, atol=2e-4 * np.abs(expected).max())
+
+
+@pytest.mark.slow
+def test_summation_walls_keep_the_films_of_the_impact_out_of_the_walls(monkeypatch):
+    """The contact potential's purpose (physics.md 3.6): on the Koshizuka dam break at 7.3 mm (sph, no density
+    diffusion, summation walls) to 0.4 s, past the impact on the far wall at about 0.26 s, no fluid particle
+    enters a wall's solid region at any step, and the walls create no energy (their work at most +0.5 % of E0).
+    Without the potential the films that run up the far wall go into it: 0.12 dx deep by 0.4 s in this run, 0.38 dx
+    when sampled every 0.01 s (the first at 0.29 s)."""
+    from solver import walls as W
+
+    def run():
+        sim = Simulation(scene.dam_break(0.0073, walls="summation"), Params(method="sph"))
+        sim.advance_to(0.4)
+        return sim
+
+    sim = run()
+    e = sim.energy()
+    assert sim.max_wall_depth == 0.0 and not sim.lost_particles()
+    assert e["works"]["walls"] < 0.005 * e["total_0"]
+    assert abs(e["closure"]) < 0.01 * e["total_0"]
+    monkeypatch.setattr(W, "CONTACT_FREQUENCY", 0.0)
+    assert run().max_wall_depth > 0.05 * 0.0073
