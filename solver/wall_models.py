@@ -20,6 +20,8 @@ the fields and the constants; a fresh dbc scene runs one pass of adami's). What 
     fresh_start   the model whose state a fresh scene's walls start from, None for its own (dbc: adami's
                   hydrostatic extrapolation, then one pass of its own for p_w = EOS(rho_w))
     contact       the faces' contact potential acts on the fluid (walls.contact_acceleration, 3.6)
+    solid_sum     its density reads each wall particle's own kernel sum over the solid (WallPass.wall_sum): the
+                  wall particles' and the solid's sites beyond them (walls.solid_beyond_sum, 3.6)
 """
 import numpy as np
 import taichi as ti
@@ -33,6 +35,7 @@ class WallModel:
     """What every model has: the Simulation it serves (its fields and constants, read at compile time)."""
 
     contact = False
+    solid_sum = False
 
     def __init__(self, sim):
         self.sim = sim
@@ -99,6 +102,7 @@ class Summation(Dbc):
     written_dry = True  # a dry wall has its walls' sum alone
     fresh_start = None
     contact = True  # a film under tension is held off the face by the contact potential alone (3.6)
+    solid_sum = True  # rho_w includes the solid's own sum, over its particles and its sites beyond them (3.6)
 
     @ti.func
     def pressure(self, rho):

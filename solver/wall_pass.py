@@ -69,7 +69,20 @@ class WallPass:
         self.wall_cells.from_numpy(np.pad(cells.astype(np.int32), (0, self.wall_cells.shape[0] - len(cells))))
         self.wall_layer_start.from_numpy(start)
         self.n_wall_cells = len(cells)
-        self._wall_self_sums()
+        if self.wall_models[self.wall_model].solid_sum:
+            self._wall_self_sums()
+            self._add_solid_beyond()
+
+    def _add_solid_beyond(self):
+        """wall_sum += m sum_v W_wv over the solid's sites beyond the wall particles (walls.solid_beyond_sum):
+        every wall layer at rest then sums to the full lattice's rho0, and the deeper layers carry their part of
+        the load (physics.md 3.6)."""
+        sc = self.scene
+        beyond = walls.solid_beyond_sum(self.x.to_numpy()[self.nf:self.n], float(sc.dx), self.h, sc.interior,
+                                        self.box_lo, self.box_hi, self.periodic)
+        ws = self.wall_sum.to_numpy()
+        ws[: self.nw] += self.mass * beyond
+        self.wall_sum.from_numpy(ws)
 
     @ti.kernel
     def _set_wall_pressure(self, p: ti.types.ndarray()):

@@ -14,9 +14,13 @@ neighbours, rho_w = sum_b m W_wb, a function of the positions, so that its store
 potential of the fluid-wall pressure force; p_w = EOS(rho_w) clamped at 0. A dry wall has its walls' sum. Their
 faces push a fluid particle within the skin s off by the potential U = k max(d_in + s, 0)^2 / 2 per unit mass.
 """
+import math
+
+import numpy as np
 import taichi as ti
 
 from . import vec
+from .kernel import w_np
 
 # the faces' contact potential of summation walls (physics.md 3.6): it acts within CONTACT_SKIN dx of a face, with
 # the stiffness k = (CONTACT_FREQUENCY c0 / h)^2, so that omega dt = CONTACT_FREQUENCY cfl at the acoustic step
@@ -38,6 +42,51 @@ def adami_pressure(sum_W, sum_pW, sum_rhorW, g_minus_a):
 def dbc_density(rho_w, drho_w, dt, rho0):
     """rho_w + dt drho_w/dt, kept >= rho0 (dynamic boundary particles, Crespo et al. 2007)."""
     return ti.max(rho_w + dt * drho_w, rho0)
+
+
+def solid_beyond_sum(x_wall, dx, h, interior, box_lo, box_hi, periodic):
+    """sum_v W(x_w - x_v) for each wall particle w (rows of x_wall), over the lattice sites v of the solid that no
+    particle holds: outside Scene.interior (the fluid's side of every wall), within 2h of w, and not a wall
+    particle's site. The summation walls' own sum with it is that of a solid as thick as the kernel needs from
+    every wall particle, not only from the first layer (physics.md 3.6). Sites on a periodic axis wrap into
+    [box_lo, box_hi). numpy, once per load: the walls are fixed."""
+    x = np.asarray(x_wall, dtype=np.float64)
+    n, dim = x.shape
+    if n == 0 or interior is None:
+        return np.zeros(n)
+    lo_i, hi_i = (np.asarray(b, dtype=np.float64) for b in interior)
+    lo, hi = np.asarray(box_lo, np.float64), np.asarray(box_hi, np.float64)
+    per = np.asarray(periodic, bool)
+    cells = np.where(per, np.round((hi - lo) / dx), 0).astype(np.int64)  # lattice sites along a periodic axis
+    origin = x[0]
+
+    def site(p):
+        k = np.round((p - origin) / dx).astype(np.int64)
+        return np.where(per, np.mod(k, np.maximum(cells, 1)), k)
+
+    span = np.int64(1) << np.int64(62 // dim)  # one int64 key per site (2^31 sites an axis in 2D, 2^20 in 3D)
+
+    def key(k):
+        out = np.zeros(k.shape[0], np.int64)
+        for a in range(dim):
+            out = out * span + (k[:, a] + span // 2)
+        return out
+
+    occupied = np.unique(key(site(x)))
+    r = int(math.ceil(2.0 * h / dx))
+    axes = np.arange(-r, r + 1)
+    offsets = np.stack([g.ravel() for g in np.meshgrid(*([axes] * dim), indexing="ij")], axis=1) * dx
+    w = w_np(np.linalg.norm(offsets, axis=1), h, dim)
+    offsets, w = offsets[w > 0.0], w[w > 0.0]
+    out = np.zeros(n)
+    for i0 in range(0, n, 4096):  # in chunks of wall particles x the stencil
+        p = x[i0:i0 + 4096, None, :] + offsets[None, :, :]
+        p = np.where(per, lo + np.mod(p - lo, hi - lo), p)
+        flat = p.reshape(-1, dim)
+        inside = np.all((flat > lo_i) & (flat < hi_i), axis=1)
+        free = ~np.isin(key(site(flat)), occupied) & ~inside
+        out[i0:i0 + 4096] = (free.reshape(p.shape[:2]) * w[None, :]).sum(axis=1)
+    return out
 
 
 @ti.func

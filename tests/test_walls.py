@@ -52,10 +52,24 @@ def test_wall_pressure_equals_a_brute_force_adami_sum():
     assert (ref > 0).sum() > 100 and (ref == 0).sum() > 100  # wet and dry walls both
 
 
-def test_summation_wall_density_is_the_kernel_sum_over_fluid_and_walls():
-    """summation walls: rho_w = sum_b m W_wb over every fluid and wall particle within 2h (itself included), for
-    every wall particle, and p_w = max(EOS(rho_w), 0); the fluid moved off the lattice first, so that the sum is
-    not the lattice's. A wall with no fluid near has its walls' sum alone."""
+def _solid_sites_beyond(sc, layers=4):
+    """The lattice sites of the tank's solid that no particle holds: the wall lattice continued `layers` layers
+    further out, outside Scene.interior, less the wall particles' own sites."""
+    xw = sc.x[sc.kind != FLUID].astype(np.float64)
+    lo = xw.min(axis=0) - (layers + 0.5) * sc.dx
+    counts = np.round((xw.max(axis=0) - xw.min(axis=0)) / sc.dx).astype(int) + 1 + 2 * layers
+    sites = scene.lattice(lo, counts, sc.dx)
+    ilo, ihi = (np.asarray(b, float) for b in sc.interior)
+    sites = sites[~np.all((sites > ilo) & (sites < ihi), axis=1)]
+    taken = np.array([np.linalg.norm(xw - p, axis=1).min() < 1e-6 for p in sites])
+    return sites[~taken]
+
+
+def test_summation_wall_density_is_the_kernel_sum_over_fluid_walls_and_solid():
+    """summation walls: rho_w = sum_b m W_wb over every fluid and wall particle within 2h (itself included) and
+    over the solid's sites beyond the wall particles (outside the walls' interior), for every wall particle, and
+    p_w = max(EOS(rho_w), 0); the fluid moved off the lattice first, so that the sum is not the lattice's. A wall
+    with no fluid near has its solid's sum alone: the full lattice's, in every layer (physics.md 3.6)."""
     sc = scene.dam_break(0.0073, column_width=18 * 0.0073, walls="summation")
     rng = np.random.default_rng(7)
     f0 = sc.kind == FLUID
@@ -65,12 +79,35 @@ def test_summation_wall_density_is_the_kernel_sum_over_fluid_and_walls():
     s = sim.snapshot()
     w = s.kind != FLUID
     x = s.x.astype(np.float64)
-    ref = np.array([sc.mass * w_np(np.linalg.norm(xa - x, axis=1), sc.h, 2).sum() for xa in x[w]])
-    assert np.abs(s.rho[w] - ref).max() <= 2e-6 * sc.rho0
+    beyond = _solid_sites_beyond(sc)
+    ref = np.array([sc.mass * (w_np(np.linalg.norm(xa - x, axis=1), sc.h, 2).sum()
+                               + w_np(np.linalg.norm(xa - beyond, axis=1), sc.h, 2).sum()) for xa in x[w]])
+    assert np.abs(s.rho[w] - ref).max() <= 5e-6 * sc.rho0  # float32 sums
     p_ref = np.maximum(sc.B * ((ref / sc.rho0) ** 7 - 1.0), 0.0)
     assert np.abs(s.p[w] - p_ref).max() <= 1e-3 * p_ref.max()
     near = np.array([np.linalg.norm(xa - x[~w], axis=1).min() < 2 * sc.h for xa in x[w]])
     assert near.sum() > 100 and (~near).sum() > 100 and (p_ref[near] > 0).sum() > 20  # wet walls that push
+
+
+def test_every_summation_wall_layer_under_water_at_rest_sums_to_the_full_lattice():
+    """With the solid's sites beyond the wall particles (walls.solid_beyond_sum), every layer of the bed under the
+    tank's lattice at rest sums to the full square lattice's 0.99995 rho0 (h = 1.3 dx), as the first layer alone
+    did without them: the deeper layers then carry their part of the load (physics.md 3.6)."""
+    from solver import walls as W
+    sc = scene.tank_at_rest(0.008, walls="summation")
+    x = sc.x.astype(np.float64)
+    wall = sc.kind != FLUID
+    beyond = W.solid_beyond_sum(x[wall], sc.dx, sc.h, sc.interior, sc.box_lo, sc.box_hi, sc.periodic)
+    full = sc.mass * w_np(np.linalg.norm(scene.lattice((-3.5 * sc.dx,) * 2, (7, 7), sc.dx), axis=1), sc.h, 2).sum()
+    assert full == pytest.approx(0.99995 * sc.rho0, abs=1e-5 * sc.rho0)
+    xw = x[wall]
+    bed = (xw[:, 1] < 0) & (xw[:, 0] > 3 * sc.dx) & (xw[:, 0] < sc.info["far_face"] - 3 * sc.dx)
+    rho = np.array([sc.mass * (w_np(np.linalg.norm(p - x, axis=1), sc.h, 2).sum() + b)
+                    for p, b in zip(xw[bed], beyond[bed])])
+    layer = np.round(xw[bed][:, 1] / sc.dx - 0.5).astype(int)
+    assert set(layer) == {-1, -2, -3}
+    np.testing.assert_allclose(rho, full, rtol=1e-9)
+    assert beyond[bed][layer == -1].max() == 0.0 and beyond[bed][layer == -3].min() > 0.0
 
 
 @pytest.mark.slow
