@@ -9,7 +9,7 @@ scene:
   tank_length: 0.584     # 4a [m]
   tank_height: 1.46      # 10a: spray from the far-wall run-up overtops 4a and 8a walls [m]
   width_particles: 4     # 3D only
-  walls: dbc             # wall model: dbc (dynamic boundary particles), adami or summation (physics.md 3.6)
+  walls: summation       # wall model: summation (walls of summation density), dbc (dynamic boundary particles) or adami (physics.md 3.6)
   across: walls          # 3D only
 physics:
   method: sph            # sph | xsph | present (physics.md 2)

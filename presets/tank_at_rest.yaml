@@ -7,7 +7,7 @@ scene:
   depth: 0.292           # H [m]
   tank_length: 0.584     # [m]
   width_particles: 4     # 3D only
-  walls: dbc             # wall model: dbc (dynamic boundary particles), adami or summation (physics.md 3.6)
+  walls: summation       # wall model: summation (walls of summation density), dbc (dynamic boundary particles) or adami (physics.md 3.6)
   settle_time: 0.0       # [s] settle the lattice first (sph, 100 x viscosity, then v = 0); 0: start from the lattice
 physics:
   method: sph

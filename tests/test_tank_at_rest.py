@@ -67,7 +67,8 @@ def check_holds(method, rows, sim, H, coarse, pressure_tol=0.02):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("method,walls", [("sph", "dbc"), ("xsph", "dbc"), ("present", "dbc"), ("sph", "adami"),
-                                          ("present", "adami"), ("present", "summation")])
+                                          ("present", "adami"), ("sph", "summation"), ("xsph", "summation"),
+                                          ("present", "summation")])
 @pytest.mark.slow
 def test_tank_at_rest_holds(method, walls):
     rows, sim, H, L, coarse = run_tank(method, walls)
