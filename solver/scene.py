@@ -102,6 +102,11 @@ class Scene:
             raise ConfigError("scene.walls", self.walls, f"one of {', '.join(WALL_MODELS)}")
         if self.slip_plane_axis is not None and self.slip_plane_axis not in range(d):
             raise ConfigError("scene.slip_plane_axis", self.slip_plane_axis, f"None or an axis 0 .. {d - 1}")
+        if self.walls == "summation" and self.slip_plane_axis is not None and np.any(self.kind == WALL_SLIP):
+            # the smooth planes' normal-only gradient is not the gradient of the summation sum: the pair force
+            # loses its potential (the 3D dam break at 7.3 mm: the walls did +22 % of E0 of work; physics.md 3.6)
+            raise ConfigError("scene.walls", self.walls, "dbc or adami where the scene's walls are smooth planes "
+                              "(3D tanks with scene.across = walls, the channel's log-law bed)")
         if self.interior is not None and (len(self.interior) != 2 or any(len(b) != d for b in self.interior)):
             raise ConfigError("scene.interior", self.interior, f"None or a (lo, hi) pair of {d} entries each")
         if not set(np.unique(self.kind)) <= {FLUID, WALL, WALL_SLIP}:

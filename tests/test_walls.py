@@ -248,3 +248,17 @@ def test_summation_walls_keep_the_films_of_the_impact_out_of_the_walls(monkeypat
     assert abs(e["closure"]) < 0.01 * e["total_0"]
     monkeypatch.setattr(W, "CONTACT_FREQUENCY", 0.0)
     assert run().max_wall_depth > 0.05 * 0.0073
+
+
+def test_summation_walls_are_refused_where_the_walls_are_smooth_planes():
+    """A smooth plane takes grad W's normal part only (physics.md 3.6), which is not the gradient of the summation
+    wall's sum: the pair force would lose its potential (the 3D dam break at 7.3 mm, 1 s: the walls did +22 % of
+    E0 of work with sph, +18.6 % with present). The scene refuses the pair in one line naming the key; a 3D tank
+    without side walls (across: periodic) takes summation walls."""
+    from solver.errors import ConfigError
+    with pytest.raises(ConfigError, match="scene.walls.*dbc or adami"):
+        scene.dam_break(0.0073, dim=3, walls="summation").validate()
+    with pytest.raises(ConfigError, match="scene.walls"):
+        scene.tank_at_rest(0.008, dim=3, walls="summation").validate()
+    sc = scene.dam_break(0.0073, dim=3, walls="summation", across="periodic", width_particles=8)
+    sc.validate()
