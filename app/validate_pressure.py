@@ -46,8 +46,8 @@ from . import guards, schedule
 from .argbase import check_positive
 from .colours import pyplot
 from .fileio import atomic_write_text, json_text, save_figure
-from .validate import (_check_dxs, _check_methods, _colour, _f2, _f3, _fmt, _run_config, _status_note, _styles,
-                       energy_summary)
+from .validate import _check_dxs, _check_methods, _f2, _f3, _fmt, _run_config, energy_summary
+from .validate_plots import _colour, _status_note, _styles
 from .validate_runs import GAP_DT, GAP_WINDOW, collect, command, overridden, prepare, runs
 
 PRESET = "dambreak_pressure"

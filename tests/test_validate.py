@@ -150,7 +150,7 @@ def test_every_entry_of_a_plot_has_a_colour_of_its_own():
     entry, and for METHOD+KEY=VALUE entries colours that no method has."""
     from matplotlib.colors import to_rgb
 
-    from app.validate import _colour
+    from app.validate_plots import _colour
     labels = ["sph", "sph+delta_sph=0.1", "xsph", "xsph+delta_sph=0.1", "present", "present+delta_sph=0"]
     runs = [{"label": lab, "method": lab.split("+")[0]} for lab in labels]
     colours = [to_rgb(_colour(r, runs)) for r in runs]  # "C3" and "tab:red" are the same red
