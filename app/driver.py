@@ -141,6 +141,14 @@ class SignalGuard:
             raise exits.Interrupted(self.signum)
 
 
+def solver_text(sim) -> str:
+    """The progress line's DFSPH part: the last step's density-solve iterations and the compression left."""
+    if sim.params.pressure != "dfsph":
+        return ""
+    st = sim.solver_stats
+    return f"  dfsph {st['iterations_density']} it, {st['density_error']:.3f} %"
+
+
 def advance(sim, t_target: float, guard: SignalGuard | None = None, progress=None, on_step=None,
             check_at_target: bool = True) -> int:
     """sim.advance_to(t_target), with a progress bar, an after-step hook and the interrupt check after each step;
@@ -150,7 +158,7 @@ def advance(sim, t_target: float, guard: SignalGuard | None = None, progress=Non
 
     def callback(s):
         if progress is not None:
-            progress.update(s.t, s.step_count)
+            progress.update(s.t, s.step_count, extra=solver_text(s))
         if on_step is not None:
             on_step(s)
         if guard is not None and (check_at_target or s.t < end):
@@ -267,7 +275,8 @@ class Run:
     def metrics_row(self, snap) -> dict:
         """The metrics.csv row of a frame: app.metrics.frame_metrics (a NaN state gives NaNs, not warnings)."""
         with np.errstate(all="ignore"):
-            return metrics.frame_metrics(snap, self.scene, self.sim.energy(), self.sim.wall_report())
+            return metrics.frame_metrics(snap, self.scene, self.sim.energy(), self.sim.wall_report(),
+                                         self.sim.solver_stats if self.sim.params.pressure == "dfsph" else None)
 
     def _write(self, job, queued: bool) -> None:
         """Run a write now, or hand it to the write queue (queued, while the run steps)."""
@@ -495,7 +504,7 @@ class Run:
         except OSError as e:
             progress.close()
             return self._stop_failed(e)
-        progress.update(sim.t, sim.step_count, force=True)
+        progress.update(sim.t, sim.step_count, force=True, extra=solver_text(sim))
         progress.close()
         try:
             self._write_probes()

@@ -31,8 +31,12 @@ X_AXIS, Y_AXIS = 0, 1  # y is the vertical axis in 2D and 3D scenes
 WORK_COLUMNS = [f"work_{k}" for k in WORKS]
 ENERGY_COLUMNS = ["kinetic_energy", "potential_energy", "internal_energy", "walls_stored_energy", "total_energy",
                   *WORK_COLUMNS, "closure_error"]
+# physics.pressure = dfsph (physics.md 3.10): the last step's density solve, its iterations and the mean
+# compression it left [%], and the divergence solve's; empty under wcsph
+SOLVER_COLUMNS = ["solver_iterations", "solver_density_error", "solver_iterations_divergence",
+                  "solver_divergence_error"]
 METRIC_COLUMNS = ["t", "step", "dt", "n_fluid", "front_x", "column_height", *ENERGY_COLUMNS,
-                  "max_density_error", "n_lost", "n_in_wall", "max_wall_depth"]
+                  "max_density_error", "n_lost", "n_in_wall", "max_wall_depth", *SOLVER_COLUMNS]
 
 
 def _connected_extent(coord: np.ndarray, start: float, gap: float) -> float | None:
@@ -179,11 +183,14 @@ def energy_columns(energy: dict) -> dict:
             "closure_error": energy["closure"]}
 
 
-def frame_metrics(snap, scene, energy: dict | None = None, walls: dict | None = None) -> dict:
+def frame_metrics(snap, scene, energy: dict | None = None, walls: dict | None = None,
+                  solver: dict | None = None) -> dict:
     """The METRIC_COLUMNS of one snapshot, SI units; front_x / column_height only for the dam break.
 
     energy: Simulation.energy() at the snapshot's time (without it the energies are the snapshot's kinetic and
-    potential energy and the audit's columns are empty); walls: {"n_lost", "n_in_wall", "max_wall_depth"}."""
+    potential energy and the audit's columns are empty); walls: {"n_lost", "n_in_wall", "max_wall_depth"};
+    solver: Simulation.solver_stats of a DFSPH run (the SOLVER_COLUMNS; their max_density_error is the largest
+    compression, since a splash's summation density is low by its missing neighbours)."""
     fluid = snap.kind == FLUID_KIND
     mass = scene.rho0 * scene.dx ** scene.dim
     dambreak = scene.info.get("case") == "dambreak"
@@ -200,11 +207,17 @@ def frame_metrics(snap, scene, energy: dict | None = None, walls: dict | None = 
         "potential_energy": potential_energy(snap, mass, scene.body_force),
         "max_density_error": max_density_error(snap, scene.rho0),
         "n_lost": None, "n_in_wall": None, "max_wall_depth": None,
+        **{c: None for c in SOLVER_COLUMNS},
     }
     if energy is not None:
         row.update(energy_columns(energy))
     if walls is not None:
         row.update({k: walls[k] for k in ("n_lost", "n_in_wall", "max_wall_depth")})
+    if solver is not None:
+        row.update(zip(SOLVER_COLUMNS, (solver["iterations_density"], solver["density_error"],
+                                        solver["iterations_divergence"], solver["divergence_error"])))
+        rho = snap.rho[fluid]
+        row["max_density_error"] = float(max(np.max(rho) / scene.rho0 - 1.0, 0.0)) if rho.size else 0.0
     return row
 
 

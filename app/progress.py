@@ -23,7 +23,8 @@ class Progress:
         self._samples = deque()  # (wall time, simulated time, steps) at each line written, oldest first
         self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
 
-    def update(self, t: float, steps: int, force: bool = False) -> None:
+    def update(self, t: float, steps: int, force: bool = False, extra: str = "") -> None:
+        """extra: text after the ETA (DFSPH's iterations and density error)."""
         if not self.enabled:
             return
         now = time.perf_counter()
@@ -45,7 +46,7 @@ class Progress:
         bar = "#" * int(frac * width) + "-" * (width - int(frac * width))
         eta_s = f"{eta:5.0f} s" if eta == eta else "    ? s"
         line = (f"{self.label}[{bar}] t = {t:.3f} / {self.t_end:g} s  step {steps}  {rate:7.0f} steps/s  "
-                f"{sim_rate:.3g} sim s/s  ETA {eta_s}")
+                f"{sim_rate:.3g} sim s/s  ETA {eta_s}{extra}")
         self.stream.write(("\r" + line) if self.tty else line + "\n")
         self.stream.flush()
 

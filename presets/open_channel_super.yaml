@@ -25,6 +25,11 @@ physics:
   kernel_correction: true   # the corrected kernel gradient (physics.md 4.5): without it the lattice carries the shear like a solid and the flow slides as a plug (docs/channel.md)
   delta_sph: 0.1          # delta-SPH density diffusion (physics.md 4.2): damps the particle noise that sliding over the bed lattice pumps (docs/channel.md)
   integrator: verlet     # physics.md 3.7: verlet (one pair pass a step) or symplectic (two)
+  pressure: wcsph        # physics.md 3.10: wcsph (the equation of state) or dfsph (divergence-free SPH)
+  dfsph_density_error: 0.01     # dfsph: the density solve's tolerance [%]
+  dfsph_divergence_error: 0.1   # dfsph: the divergence solve's tolerance [%]
+  dfsph_max_iterations: 100     # dfsph: the iteration cap of each solve
+  dfsph_cfl: 0.4                # dfsph: dt = dfsph_cfl h / max |v|
   c0: null               # null: 10 max(1.5 U, sqrt(g H)) = 15 U = 22.4 m/s (physics.md 3.2)
   g: 9.81
   rho0: 1000.0

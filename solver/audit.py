@@ -17,6 +17,9 @@ dt_{n-1} + dt_n for a Verlet step, whose two interleaved chains alternate):
     delta_sph  weight m (p/rho^2) (drho/dt)_diffusion
     xsph       dt m eps x^ . (-g)                     (the positions move by dt) + its share of the stored energy
     wall_stress  the log-law bed's (solver/wall_function.py)
+    projection   DFSPH only (physics.md 3.10): the pressure solves' work, the density solve's share of the kick
+                 and the divergence solve's change of the kinetic energy; there the integrator is symplectic Euler's
+                 gravity mismatch, m dt g . (v^n - v^{n+1}) / 2 (solver/dfsph.py)
 
 `lost` is booked where a particle leaves (Simulation._take_out_lost).
 """
@@ -24,8 +27,10 @@ from .passes import (DE_STORED, DE_STORED_XSPH, P_DELTA, P_DIVV, P_KGC, P_PRES, 
                      P_XSPH, Q_DIVV, Q_KGC, Q_PRES, Q_VISC, Q_WALL, R_DIVV, R_KGC, R_VISC, R_WALL, booked_work)
 
 # the energy audit's works (physics.md 3.4.2); wall_stress: the log-law bed's (solver/wall_function.py)
-# integrator: the time integrator's share of the pressure-continuity exchange between fluid particles
-WORKS = ("viscous", "div_v", "walls", "delta_sph", "xsph", "lost", "wall_stress", "kernel_correction", "integrator")
+# integrator: the time integrator's share of the pressure-continuity exchange between fluid particles (WCSPH), or
+# its gravity mismatch (DFSPH); projection: the work of DFSPH's pressure solves
+WORKS = ("viscous", "div_v", "walls", "delta_sph", "xsph", "lost", "wall_stress", "kernel_correction", "integrator",
+         "projection")
 # the kick's works from the force pass's slots (m a_k . v^n, m a_k . v^{n-1}, m a_k . a), in this order
 KICK_SLOTS = ((P_VISC, R_VISC, Q_VISC), (P_DIVV, R_DIVV, Q_DIVV), (P_WALL, R_WALL, Q_WALL), (P_KGC, R_KGC, Q_KGC))
 
@@ -61,3 +66,17 @@ class EnergyAudit:
                 + dt * float(stats[P_PRES_IE])
         if wall_fn is not None:
             w["wall_stress"] += wall_fn.work(weight, leapfrog)
+
+    def book_dfsph(self, stats, kick: tuple, dt: float, projection: float, gravity: float, xsph_on: bool,
+                   wall_fn=None) -> None:
+        """A DFSPH step's works (physics.md 3.10): the kick's terms (booked at v^n + dt a / 2 by the drift), the
+        pressure solves' work, the gravity mismatch of the drift as the integrator's, XSPH's potential energy."""
+        w = self.works
+        w["viscous"] += kick[0]
+        w["div_v"] += kick[1]
+        w["walls"] += kick[2]
+        w["xsph"] += dt * float(stats[P_XSPH]) if xsph_on else 0.0
+        w["projection"] += projection
+        w["integrator"] += gravity
+        if wall_fn is not None:
+            w["wall_stress"] += wall_fn.work(dt, False)

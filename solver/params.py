@@ -38,6 +38,9 @@ class Params:
                  continuity keeps grad W), for flows whose particle lattice would otherwise carry shear
     integrator:  'verlet' (DualSPHysics' one-pass Verlet of 3.7, an Euler step every VERLET_EULER_EVERY steps)
                  or 'symplectic' (3.7: two pair passes a step, the density from the new velocity)
+    pressure:    'wcsph' (the equation of state, 3.2) or 'dfsph' (divergence-free SPH, 3.10)
+    dfsph_density_error, dfsph_divergence_error, dfsph_max_iterations, dfsph_cfl: the DFSPH solves' tolerances
+                 [%], their iteration cap and the velocity time-step factor (3.10)
     cfl:         factor on the acoustic time-step limit (3.7)
     dt_fixed:    a fixed time step in s instead of the adaptive one (None = adaptive)
     """
@@ -51,6 +54,11 @@ class Params:
     delta_sph: float | None = _LIVE["delta_sph"].default
     kernel_correction: bool = _LIVE["kernel_correction"].default
     integrator: str = _LIVE["integrator"].default
+    pressure: str = _LIVE["pressure"].default
+    dfsph_density_error: float = _LIVE["dfsph_density_error"].default
+    dfsph_divergence_error: float = _LIVE["dfsph_divergence_error"].default
+    dfsph_max_iterations: int = _LIVE["dfsph_max_iterations"].default
+    dfsph_cfl: float = _LIVE["dfsph_cfl"].default
     cfl: float = _LIVE["cfl"].default
     dt_fixed: float | None = _LIVE["dt_fixed"].default
 

@@ -232,7 +232,7 @@ class ParticleState:
                 "lost_x": np.array([r["position"] for r in self.lost]).reshape(-1, self.dim),
                 "lost_v": np.array([r["velocity"] for r in self.lost]).reshape(-1, self.dim),
                 "lost_wall": np.array([r["reason"] == "wall" for r in self.lost]),
-                "n_in_wall": self.n_in_wall, "max_wall_depth": self.max_wall_depth}
+                "n_in_wall": self.n_in_wall, "max_wall_depth": self.max_wall_depth, **self._df_state()}
 
     def load_state(self, st: dict) -> None:
         """Restore a state() dict (same scene)."""
@@ -262,3 +262,4 @@ class ParticleState:
                                                  np.asarray(st.get("lost_wall", [])))]
         self.n_in_wall = int(st.get("n_in_wall", 0))
         self.max_wall_depth = float(st.get("max_wall_depth", 0.0))
+        self._df_load_state(st)

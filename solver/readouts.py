@@ -140,7 +140,8 @@ class Readouts:
         e["closure"] = e["total"] - self.energy0 - sum(works.values())
         return e
 
-    def _energy_terms(self) -> dict:
+    def _energy_terms(self, pressure: "str | None" = None) -> dict:
+        """The energy's parts [J]; pressure: the solver whose definition to take (default: the current one)."""
         x, v, rho = (f.to_numpy()[: self.n].astype(np.float64) for f in (self.x, self.v, self.rho))
         n_act = int(self.fgrid.n_active[None])
         f = slice(0, n_act)
@@ -148,10 +149,12 @@ class Readouts:
         m = self.mass
         kin = 0.5 * m * float(np.sum(v[f] * v[f]))
         pot = -m * float(np.sum(x[f] @ g))
-        internal = m * float(np.sum(eos.internal_energy(rho[f], self.rho0, self.B)))
-        stored = 0.0
+        internal, stored = 0.0, 0.0
+        dfsph = (pressure or self.params.pressure) == "dfsph"  # an incompressible fluid stores no internal energy (3.10)
+        if not dfsph:
+            internal = m * float(np.sum(eos.internal_energy(rho[f], self.rho0, self.B)))
         model = self.wall_models[self.wall_model]
-        if model.own_density and self.nw:
+        if model.own_density and self.nw and not dfsph:
             stored = m * float(np.sum(model.stored_energy(rho[self.nf:], self.rho0, self.B)))
         return {"kinetic": kin, "potential": pot, "internal": internal, "walls_stored": stored,
                 "total": kin + pot + internal + stored}

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 METHODS = ("sph", "xsph", "present")
 INTEGRATORS = ("verlet", "symplectic")  # physics.md 3.7
+PRESSURE_SOLVERS = ("wcsph", "dfsph")  # physics.md 3.2 (the equation of state), 3.10 (divergence-free SPH)
 WALL_MODELS = ("dbc", "adami", "summation")  # physics.md 3.6
 BEDS = ("no_slip", "log_law")  # an open channel's bed (physics.md 3.6, 5.3; solver/wall_function.py)
 CASES = ("dambreak", "tank_at_rest", "open_channel")
@@ -134,6 +135,20 @@ KEYS = (
         "4.5", live=True),
     Key("physics", "integrator", str, "verlet", f"one of {', '.join(INTEGRATORS)}", _choice(*INTEGRATORS), "",
         "verlet (one pair pass a step) or symplectic (two)", "3.7", live=True),
+    Key("physics", "pressure", str, "wcsph", f"one of {', '.join(PRESSURE_SOLVERS)}", _choice(*PRESSURE_SOLVERS), "",
+        "wcsph (the paper's weakly compressible scheme: the equation of state) or dfsph (divergence-free SPH, "
+        "Bender & Koschier 2017: the pressure that keeps the density at rho0, solved each step)", "3.10",
+        live=True),
+    Key("physics", "dfsph_density_error", float, 0.01, "a percentage > 0 and <= 10", lambda v: 0 < v <= 10, "%",
+        "dfsph: the density solve's tolerance, the mean compression left (SPlisHSPlasH's default)", "3.10",
+        live=True),
+    Key("physics", "dfsph_divergence_error", float, 0.1, "a percentage > 0 and <= 10", lambda v: 0 < v <= 10,
+        "%", "dfsph: the divergence solve's tolerance, the mean density change of one step (SPlisHSPlasH's)",
+        "3.10", live=True),
+    Key("physics", "dfsph_max_iterations", int, 100, "an integer from 1 to 10000", lambda v: 1 <= v <= 10000, "",
+        "dfsph: the iteration cap of each solve", "3.10", live=True),
+    Key("physics", "dfsph_cfl", float, 0.4, "a number in (0, 1]", lambda v: 0 < v <= 1, "",
+        "dfsph: the time-step factor of the velocity, dt = dfsph_cfl h / max |v|", "3.10", live=True),
     Key("physics", "cfl", float, 0.25, "a number in (0, 1]", lambda v: 0 < v <= 1, "",
         "the acoustic time-step factor", "3.7", live=True),
     Key("physics", "dt_fixed", float, None, "a time step > 0 in s, or null", _pos, "s",

@@ -8,6 +8,7 @@ Knows nothing of windows or files. Simulation is composed of its parts, one modu
     lanes.py            LanePasses: the same pair passes over lanes of particles (2D on the CPU)
     readouts.py         Readouts: snapshot(), readout(), energy(), the lost particles, the tests' diagnostics
     audit.py            EnergyAudit: the works booked from the passes' powers (physics.md 3.4.2)
+    dfsph.py            DivergenceFree: the step of physics.pressure = dfsph, the incompressible solver (3.10)
 
 and this module holds what ties them together: the parameters' coefficients, which pass family runs, and
 step() as its phases. Each neighbour loop scans the fluid grid, then the wall grid (ti.static: the kind of
@@ -58,6 +59,7 @@ from . import backend, eos, wall_models, walls
 from . import wall_function as wfn
 from . import kernel as K
 from .audit import EnergyAudit
+from .dfsph import DivergenceFree
 from .errors import ConfigError, DivergenceError
 from .grid import NeighbourGrid
 from .integrator import DT_COLLAPSE, RHO_ERROR_LIMIT, VERLET_EULER_EVERY, adaptive_dt
@@ -109,7 +111,7 @@ def pass_layout(dim: int, n_fluid: int, n_walls: int, arch: str, grid_reach=None
 
 @backend.fast_instance_attributes
 @ti.data_oriented
-class Simulation(ParticleState, WallPass, ParticlePasses, LanePasses, Readouts):
+class Simulation(ParticleState, WallPass, ParticlePasses, LanePasses, DivergenceFree, Readouts):
     """WCSPH with the sph / xsph / present methods on one scene.
 
     params may be changed between steps (sim.params.cs = 0.2, sim.set_method('xsph')).
@@ -187,6 +189,7 @@ class Simulation(ParticleState, WallPass, ParticlePasses, LanePasses, Readouts):
 
         self._allocate_state()
         self._allocate_walls()
+        self._allocate_dfsph()
         self._disp_measured = False  # the last update measured the fluid's displacement (_update_pass)
         self._sps_clear = True  # nu_t and T / rho^2 of the fluid are all 0 (see _prepass)
         # bounding box of the fluid, one 0-D field per axis and side (thread-local atomics, see red)
@@ -207,7 +210,7 @@ class Simulation(ParticleState, WallPass, ParticlePasses, LanePasses, Readouts):
         self.compile_time = 0.0
         # public: wall seconds spent in each phase of the steps; with profile = True each phase ends with a
         # ti.sync(), so that the times are the kernels' own (slower: the bench's phase split)
-        self.phase_time = {"prepass": 0.0, "forces": 0.0, "update": 0.0, "sort": 0.0, "walls": 0.0}
+        self.phase_time = {"prepass": 0.0, "forces": 0.0, "update": 0.0, "sort": 0.0, "walls": 0.0, "pressure": 0.0}
         self.profile = False
         self.verlet_steps = 0  # Verlet steps since the last Euler step (0: the next one is Euler)
         self.grad_valid = True  # False after a Verlet step that skipped grad v (sph, xsph): recomputed when needed
@@ -222,6 +225,7 @@ class Simulation(ParticleState, WallPass, ParticlePasses, LanePasses, Readouts):
                    np.arange(self.n, dtype=np.int32), None)
         self.energy0 = None
         self.energy0 = self._energy_terms()["total"]
+        self._pressure_last = self.params.pressure  # the pressure solver of the last step (a live switch)
 
     @property
     def works(self) -> dict:
@@ -345,6 +349,13 @@ class Simulation(ParticleState, WallPass, ParticlePasses, LanePasses, Readouts):
         t_start = time.perf_counter()
         first = self.step_count == 0 and self.compile_time == 0.0
         c = self._coefficients()
+        if self.params.pressure != self._pressure_last:
+            self._switch_pressure()
+        if self.params.pressure == "dfsph":
+            dt = self._step_dfsph(c, dt_max)  # solver/dfsph.py
+            if first:
+                self.compile_time = time.perf_counter() - t_start
+            return dt
         self._forces_phase(c)  # nu_t, T; a^n (Verlet: also D^n, grad v^n, XSPH, delta-SPH); the bed's stress
         dt, dt_cfl = self._time_step(c, dt_max)  # the CFL step; a and v finite, dt not collapsed
         leapfrog, span, weight = self._leapfrog(c, dt)
@@ -358,6 +369,20 @@ class Simulation(ParticleState, WallPass, ParticlePasses, LanePasses, Readouts):
         if first:
             self.compile_time = time.perf_counter() - t_start
         return dt
+
+    def _switch_pressure(self):
+        """A live change of physics.pressure: DFSPH's state from the current pressure, or WCSPH's density from
+        DFSPH's pressure (eq. 16 inverted) and the walls' state for it. The audit's reference energy moves by the
+        internal energies that WCSPH stores and DFSPH does not (3.4.2, 3.10)."""
+        e_old = self._energy_terms(self._pressure_last)["total"]
+        if self.params.pressure == "dfsph":
+            self.df_ready = False
+        else:
+            self._df_end()
+            self._walls_full = True
+            self._walls(0.0, False, -1.0, False)
+        self._pressure_last = self.params.pressure
+        self.energy0 += self._energy_terms()["total"] - e_old
 
     def _forces_phase(self, c):
         """The pre-pass (nu_t, T of the SPS stress) and the force pass; the log-law bed's stress added to acc."""
@@ -499,8 +524,9 @@ class Simulation(ParticleState, WallPass, ParticlePasses, LanePasses, Readouts):
             i = int(pid[k])
             xi = x[k].astype(float)
             reason = self._lost_reason(xi)
-            e = self.mass * (0.5 * float(v[k] @ v[k]) - float(g @ xi)
-                             + float(eos.internal_energy(np.float64(rho[k]), self.rho0, self.B)))
+            e_int = 0.0 if self.params.pressure == "dfsph" else float(eos.internal_energy(np.float64(rho[k]), self.rho0,
+                                                                                              self.B))
+            e = self.mass * (0.5 * float(v[k] @ v[k]) - float(g @ xi) + e_int)
             self.works["lost"] -= e
             self._lost_ids.add(i)
             self.lost.append({"t": self.t, "step": self.step_count, "id": i, "position": [float(c) for c in xi],

@@ -1,0 +1,538 @@
+"""Divergence-free SPH (Bender & Koschier 2015, 2017), the incompressible pressure solver of
+`physics.pressure: dfsph` (physics.md 3.10).
+
+The fluid's density is the kernel sum over the fluid and the wall particles, rho^_a = sum_b V W_ab with
+V = m / rho0 = dx^d for every particle (the walls lie on the fluid's lattice, so they are Akinci et al.'s
+(2012) boundary samples with their own volume), and the pressure is what keeps it at rho0. A step:
+
+    a_np      = g + laminar + SPS + the walls' contact force     the force pass with p = 0 (3.4, 3.6)
+    v*        = v^n + dt a_np                                    dt = dfsph_cfl h / max |v| (3.10)
+    v*       -= dt sum_b V (k_a + k_b) grad_a W_ab (+ walls: V k_a grad_a W_ab)   until the predicted density
+                rho^_a + dt sum_b V (v*_a - v*_b) . grad_a W_ab is 1 within dfsph_density_error
+    r^{n+1}   = r^n + dt (v* + XSPH),  v^{n+1} = v*
+    the same correction of v^{n+1} at r^{n+1}, with the density rate as its source (the divergence solve)
+
+Each iteration is a Jacobi step on the pressure Poisson equation: k_a = s_a alpha_a / dt^2 for a source
+s_a >= 0 (a compression; an expansion is a free surface and gets no pull), with the DFSPH factor
+alpha_a = 1 / (|sum_b V grad W_ab|^2 + sum_f V^2 |grad W_af|^2), which makes one particle's step exact while
+its neighbours stand still. k = rho0 p / rho^2 [m^2/s^2], so the pressure a probe reads is
+p_a = rho0 rho^_a^2 (K_density + K_divergence), the sums of k over the step's iterations. Each solve starts from
+half the last step's sum where the particle is compressed (SPlisHSPlasH's warm start).
+
+Energy (physics.md 3.4.2): there is no internal energy. The audit books the kick's terms with the velocity the
+step applies them at, v^n + dt a / 2 with a = (v^{n+1} - v^n) / dt, the pressure's share of it and the
+divergence solve's change of the kinetic energy as `projection`, and symplectic Euler's gravity mismatch, the
+potential energy the drift with v^{n+1} releases against what the kick booked, m dt g . (v^n - v^{n+1}) / 2,
+as `integrator` (first order in dt).
+"""
+import dataclasses
+import math
+import time
+
+import numpy as np
+import taichi as ti
+
+from . import backend, eos, terms
+from . import kernel as K
+from .errors import DivergenceError
+from .params import CFL_FORCE, CFL_VISCOUS
+from .passes import A_MAX, KICK_POWERS, NEXT_SLOTS, NU_MAX, P_DELTA, P_WALL_IE, P_XSPH, V_MAX, WITH_XSPH
+from .scene import WALL_SLIP
+
+# the longest step [s]: on the tank at rest (8 mm, sph, 1 s) the density solve reaches its 100-iteration cap at 5 ms
+# (SPlisHSPlasH's default cap) and the RMS speed grows to 3 % of sqrt(g H); at 2 ms it takes 30 iterations a step
+# and holds 1.4 %
+DT_MAX = 2e-3
+# the share of the last step's pressure sum a solve starts from, where the particle is compressed (SPlisHSPlasH's
+# half: the increments are >= 0, and the whole sum would ratchet; a tank at rest diverged in 6 steps)
+WARM_DENSITY, WARM_DIVERGENCE = 0.5, 0.5
+
+MIN_ITERATIONS = 2
+# the read-outs' pressure (probes, snapshots) is the steps' own averaged over this time [s], following each particle:
+# a step's sum K swings with where its solve stopped (the tank at rest at 8 mm: 0.67 +- 0.27 of the hydrostatic
+# pressure at mid-depth from sample to sample, its time mean 0.980); the probes' 1 ms sampling stays resolved
+PRESSURE_MEAN_S = 5e-3
+# the neighbour list's rows: twice the full lattice's neighbours within 2h = 2.6 dx (21 in 2D, 73 in 3D, h = 1.3 dx);
+# a particle with more (a compression of 40 %, or h_factor above 1.8) stops the run (_df_factors)
+MAX_NEIGHBOURS = {2: 48, 3: 160}  # of the density solve (SPlisHSPlasH); the divergence solve runs at least one
+# the DFSPH slots of Simulation.df_stats: the pressure's kick work, the gravity mismatch, a kinetic energy
+DF_PROJECTION, DF_GRAVITY, DF_KINETIC = 0, 1, 2
+DF_N = 4
+
+
+def lattice_gradient_square(dim: int, dx: float, h: float) -> float:
+    """sum_b V^2 |grad W(r_ab)|^2 over a full square lattice of spacing dx around a particle, V = dx^d (3.10)."""
+    reach = int(np.ceil(K.SUPPORT * h / dx))
+    axes = np.meshgrid(*[np.arange(-reach, reach + 1)] * dim, indexing="ij")
+    r = dx * np.sqrt(sum(a.astype(float) ** 2 for a in axes)).ravel()
+    q = r[r > 0] / h
+    t2, t1 = np.maximum(2.0 - q, 0.0), np.maximum(1.0 - q, 0.0)
+    dw = K.norm(dim, h) / h * 0.75 * (-t2 * t2 + 4.0 * t1 * t1)  # kernel.dw
+    return float(np.sum((dx ** dim * dw) ** 2))
+
+
+class _FieldOwner:
+    """The owner of a Simulation's DFSPH fields (backend.Fields frees them when it is collected)."""
+
+
+@ti.data_oriented
+class DivergenceFree:
+    """Mixin of Simulation: the DFSPH step (physics.md 3.10)."""
+
+    def _allocate_dfsph(self):
+        """The solver's state (from __init__); its fields come with the first DFSPH step (_df_fields), so that a
+        WCSPH run allocates none and keeps its kernels' compiled forms (Taichi keys them on the fields)."""
+        self.df_fields = None
+        self.df_ready = False  # the K sums and the summation density belong to the current state
+        self._df_wall_sums = False  # wall_sum holds the walls' own kernel sums (summation walls compute them)
+        self.df_max_nb = MAX_NEIGHBOURS[self.dim]
+        # compile-time: a full lattice's sum_f V^2 |grad W|^2 (the fluid's diagonal in the bulk): a particle's
+        # Jacobi step takes at most the half of it, a half space's (_df_factors)
+        self.df_sq_half = 0.5 * lattice_gradient_square(self.dim, float(self.scene.dx), self.h)
+        # the last step's solves, for the metrics and the progress line
+        self.solver_stats = {"iterations_density": 0, "density_error": 0.0, "iterations_divergence": 0,
+                             "divergence_error": 0.0}
+
+    def _df_fields(self):
+        """The solver's fields, over every particle (the wall particles' constraints too): rho^, alpha, this
+        iteration's k, the step's sums K of the density and divergence solves, the read-outs' mean pressure; the
+        fluid's in the order of the *_n buffers (across the sort); the wet walls' list; each particle's
+        neighbours within 2h and V grad W to them, built once a step (_df_factors), which the iterations read
+        instead of searching the grid and evaluating the kernel again."""
+        if self.df_fields is not None:
+            return
+        self.df_fields = holder = _FieldOwner()
+        F, real, nf = backend.Fields(holder, f"dfsph{self.dim}"), self.real, max(self.nf, 1)
+        self.df_rho, self.df_alpha, self.df_k = (F.scalar(real, self.n) for _ in range(3))
+        self.df_kd, self.df_kv, self.df_pbar = (F.scalar(real, self.n) for _ in range(3))
+        self.df_kd_n, self.df_kv_n, self.df_pbar_n = (F.scalar(real, nf) for _ in range(3))
+        self.df_wet = F.scalar(ti.i32, max(self.nw, 1))  # the wall particles with fluid within 2h
+        self.df_n_wet = F.scalar(ti.i32, ())
+        self.df_nb = F.scalar(ti.i32, (self.n, self.df_max_nb))
+        self.df_g = F.vector(self.dim, real, (self.n, self.df_max_nb))
+        self.df_nbn = F.scalar(ti.i32, self.n)
+        self.df_overflow = F.scalar(ti.i32, ())
+        F.close()
+
+    # ------------------------------------------------------------ kernels
+    @ti.func
+    def _df_gradient(self, gi: ti.template(), b, gW):
+        """grad W of a pair, a smooth plane wall's normal part only (physics.md 3.6)."""
+        g = gW
+        if ti.static(gi == 1 and self.slip_axis >= 0):
+            if self.kind[b] == WALL_SLIP:
+                g = terms.smooth_wall_gradient(gW, ti.static(self.slip_axis))
+        return g
+
+    @ti.func
+    def _df_push(self, i, j, g):
+        """Neighbour j of row i into the neighbour list, with V grad_i W_ij (the list holds MAX_NEIGHBOURS)."""
+        k = self.df_nbn[i]
+        if k < ti.static(self.df_max_nb):
+            self.df_nb[i, k] = j
+            self.df_g[i, k] = g
+            self.df_nbn[i] = k + 1
+        else:
+            self.df_overflow[None] = 1
+
+    @ti.kernel
+    def _df_factors(self):
+        """rho^, alpha and the neighbour lists (j, V grad_i W_ij) at the current positions (3.10): the fluid's
+        rho^_a = sum_b V W_ab (self included) with alpha_a = 1 / (|sum_b V grad W_ab|^2 + sum_f V^2 |grad W_af|^2);
+        a wall's rho^_w = (its own sum over the walls and the solid beyond, wall_sum) / rho0 + sum_f V W_wf with
+        alpha_w = 1 / sum_f V^2 |grad W_wf|^2, listed where fluid is near. The fluid's rho and 1/rho into the
+        pair factors, p / rho^2 = 0 for every particle, so that the force pass sums no pressure."""
+        V = ti.static(self.mass / self.rho0)
+        support2, tiny2 = ti.static((K.SUPPORT * self.h) ** 2), ti.static(1e-12 * self.h * self.h)
+        self.df_overflow[None] = 0
+        for a in range(self.fgrid.n_active[None]):
+            xa = self.x[a]
+            self.df_nbn[a] = 0
+            rho_hat = V * K.w(0.0, ti.static(self.w_norm))
+            G = ti.Vector.zero(float, self.dim)
+            sq = 0.0
+            for gi, grid in ti.static(self.grids):
+                c = grid.cell_coord(xa)
+                for s in range(grid.n_segments):
+                    b0, b1 = grid.segment(c, s)
+                    for b in range(b0, b1):
+                        r_ab, r2, q, F, _ = self._pair_geometry(grid, xa, b)
+                        if tiny2 < r2 < support2:
+                            rho_hat += V * K.w(q, ti.static(self.w_norm))
+                            g = V * self._df_gradient(gi, b, F * r_ab)
+                            self._df_push(a, b, g)
+                            G += g
+                            if ti.static(gi == 0):
+                                sq += g.norm_sqr()
+            # a particle with few neighbours (spray) steps as a half space at most, as the walls below: its exact
+            # step would fling its few neighbours, and itself, at the speed of its density error over dt
+            self.df_alpha[a] = 1.0 / ti.max(G.norm_sqr() + sq, ti.static(self.df_sq_half))
+            self.df_rho[a] = rho_hat
+            rho = self.rho0 * rho_hat
+            self.rho[a] = rho
+            self.inv_rho[a] = 1.0 / rho
+            self.p_r2[a] = 0.0
+        self.df_n_wet[None] = 0
+        for w in range(self.nf, self.n):
+            self.p_r2[w] = 0.0
+            xw = self.x[w]
+            self.df_nbn[w] = 0
+            sw, sq = 0.0, 0.0
+            c = self.fgrid.cell_coord(xw)
+            for s in range(self.fgrid.n_segments):
+                b0, b1 = self.fgrid.segment(c, s)
+                for f in range(b0, b1):
+                    r_wf, r2, q, F, _ = self._pair_geometry(self.fgrid, xw, f)
+                    if tiny2 < r2 < support2:
+                        g = -V * self._df_gradient(1, w, -F * r_wf)  # V grad_w W_wf, a smooth plane's normal part
+                        self._df_push(w, f, g)
+                        sw += V * K.w(q, ti.static(self.w_norm))
+                        sq += g.norm_sqr()
+            self.df_rho[w] = self.wall_sum[w - self.nf] / self.rho0 + sw
+            # a wall that the fluid reaches with the kernel's tail only: its exact Jacobi step, 1 / sq, would push
+            # its few neighbours as hard as it can and the solve would swing; it steps as a half space at most
+            self.df_alpha[w] = 1.0 / ti.max(sq, ti.static(self.df_sq_half)) if sq > 0.0 else 0.0
+            if sq > 0.0:
+                self.df_wet[ti.atomic_add(self.df_n_wet[None], 1)] = w
+            else:
+                self.df_kd[w], self.df_kv[w], self.df_k[w] = 0.0, 0.0, 0.0
+
+    @ti.func
+    def _df_increment(self, i, src, dt, ksum: ti.template()):
+        """k_i = s_i alpha_i / dt^2 for a compression s_i > 0, else 0 (a free surface pulls nothing): the Jacobi
+        step that would make particle i's own density exact while its neighbours stood still; returns
+        max(s_i, 0), its error."""
+        err = ti.max(src, 0.0)
+        self.df_k[i] = err * self.df_alpha[i] / (dt * dt)
+        return err
+
+    @ti.func
+    def _df_rate(self, i, vel: ti.template()):
+        """sum_j V (v_i - v_j) . grad_i W_ij over particle i's list (continuity, 3.3, with V = m / rho0), the
+        walls at their own velocity."""
+        vi = self.v[i]
+        if i < ti.static(self.nf):
+            vi = vel[i]
+        rate = 0.0
+        for k in range(self.df_nbn[i]):
+            j = self.df_nb[i, k]
+            vj = self.v[j]
+            if j < ti.static(self.nf):
+                vj = vel[j]
+            rate += (vi - vj).dot(self.df_g[i, k])
+        return rate
+
+    @ti.kernel
+    def _df_source(self, vel: ti.template(), dt: float, density: float, ksum: ti.template()) -> float:
+        """Each fluid and wet wall particle's source s_i and Jacobi increment (_df_increment): s_i is the
+        predicted density error density (rho^_i - 1) + dt sum_j V (v_i - v_j) . grad_i W_ij (density > 0, the
+        share of the position's error this step removes), or the divergence's density change
+        dt sum_j V (v_i - v_j) . grad_i W_ij (density = 0). Returns the mean error over them."""
+        total = 0.0
+        for a in range(self.fgrid.n_active[None]):
+            src = dt * self._df_rate(a, vel) + density * (self.df_rho[a] - 1.0)
+            total += self._df_increment(a, src, dt, ksum)
+        for k in range(self.df_n_wet[None]):
+            w = self.df_wet[k]
+            src = dt * self._df_rate(w, vel) + density * (self.df_rho[w] - 1.0)
+            total += self._df_increment(w, src, dt, ksum)
+        return total / ti.max(self.fgrid.n_active[None] + self.df_n_wet[None], 1)
+
+    @ti.kernel
+    def _df_warm(self, ksum: ti.template(), share: float):
+        """The warm start where _df_source found a compression: k_i = K_i = share K_i, the last step's sum;
+        elsewhere 0."""
+        for a in range(self.fgrid.n_active[None]):
+            self._df_warm_one(a, ksum, share)
+        for j in range(self.df_n_wet[None]):
+            self._df_warm_one(self.df_wet[j], ksum, share)
+
+    @ti.func
+    def _df_warm_one(self, i, ksum: ti.template(), share):
+        k = 0.0
+        if self.df_k[i] > 0.0:
+            k = share * ksum[i]
+        ksum[i] = k
+        self.df_k[i] = k
+
+    @ti.kernel
+    def _df_scale(self, ksum: ti.template(), factor: float):
+        """K_i *= factor, fluid and wet walls (the divergence's sum between its impulse and its pressure form)."""
+        for a in range(self.fgrid.n_active[None]):
+            ksum[a] *= factor
+        for j in range(self.df_n_wet[None]):
+            ksum[self.df_wet[j]] *= factor
+
+    @ti.kernel
+    def _df_apply(self, vel: ti.template(), dt: float, ksum: ti.template(), accumulate: ti.i32):
+        """v_a -= dt sum_j V (k_a + k_j) grad_a W_aj, the pressure acceleration -sum_b m_b (p_a/rho_a^2 +
+        p_b/rho_b^2) grad_a W_ab of 3.4 with k = rho0 p / rho^2: the constraint force -sum_i k_i grad_a rho^_i
+        of the densities rho^_i = 1 of the fluid and the wall particles, which does no work on a motion that
+        keeps them (the walls stand still: their constraints push the fluid only); accumulate != 0: K_i += k_i."""
+        for a in range(self.fgrid.n_active[None]):
+            ka = self.df_k[a]
+            dv = ti.Vector.zero(float, self.dim)
+            for k in range(self.df_nbn[a]):
+                dv += (ka + self.df_k[self.df_nb[a, k]]) * self.df_g[a, k]
+            vel[a] -= dt * dv
+            if accumulate != 0:
+                ksum[a] += ka
+        if accumulate != 0:
+            for j in range(self.df_n_wet[None]):
+                w = self.df_wet[j]
+                ksum[w] += self.df_k[w]
+
+    @ti.kernel
+    def _df_kick(self, dt: float):
+        """v* = v^n + dt a_np into v_n (the force pass's acc, without pressure); a lost particle keeps its state."""
+        for i in range(self.nf):
+            if i < self.fgrid.n_active[None]:
+                self.v_n[i] = self.v[i] + dt * self.acc[i]
+            else:
+                self._park(i)
+
+    @ti.kernel
+    def _df_drift(self, dt: float, eps_xsph: float, with_xsph: ti.template(), stats: ti.types.ndarray(),
+                  df: ti.types.ndarray()):
+        """r^{n+1} = r^n + dt (v^{n+1} + eps x^), v^{n+1} = v* (physics.md 3.10), into the *_n buffers with the
+        checks of step n+1; the audit's powers: the kick's terms with a = (v^{n+1} - v^n) / dt (_book_kick,
+        stats), the pressure's share of a (df[DF_PROJECTION]), the gravity mismatch (df[DF_GRAVITY]) and XSPH's."""
+        m = ti.static(self.mass)
+        gvec = ti.Vector(self.body)
+        self._reset_next_checks()
+        self._reset_stats(KICK_POWERS + (P_WALL_IE, P_DELTA, P_XSPH))
+        for a in range(self.fgrid.n_active[None]):
+            va, va1 = self.v[a], self.v_n[a]
+            a_tot = (va1 - va) / dt
+            a_p = a_tot - self.acc[a]  # the pressure solve's acceleration
+            v_mid = va + 0.5 * dt * a_tot
+            df[DF_PROJECTION] += dt * terms.power(m, v_mid, a_p)
+            df[DF_GRAVITY] += dt * terms.power(m, va - va1, 0.5 * gvec)
+            self.acc[a] = a_tot
+            self._book_kick(a, False, 0)
+            xs = ti.Vector.zero(float, self.dim)
+            if ti.static(with_xsph):  # XSPH with the new velocity (physics.md 2)
+                s = self._pair_sums(self.x[a], va1, self.v_n, self.rho[a], 0.0, self.inv_rho[a], self.tau_r2[a],
+                                    0.0, 0.0, ti.Matrix.identity(float, self.dim), WITH_XSPH)
+                xs = eps_xsph * s["xs"]
+            self.xs_n[a] = xs
+            self.red[P_XSPH][None] += terms.power(m, xs, -gvec)
+            self.df_kd_n[a], self.df_kv_n[a], self.df_pbar_n[a] = self.df_kd[a], self.df_kv[a], self.df_pbar[a]
+            # the summation density of a splash is low by its missing neighbours, not by any expansion: the
+            # divergence check sees the compression only
+            self._write_next(a, self.fgrid.wrap(self.x[a] + dt * (va1 + xs)), va1, ti.max(self.rho[a], self.rho0))
+        self._pack_stats(NEXT_SLOTS + KICK_POWERS + (P_WALL_IE, P_DELTA, P_XSPH), stats)
+
+    @ti.kernel
+    def _df_carry(self, perm: ti.template()):
+        """After the sort: K of the particle now at k is that of the *_n buffers' perm[k] (as _gather)."""
+        for k in range(self.fgrid.n_active[None]):
+            j = perm[k]
+            self.df_kd[k], self.df_kv[k], self.df_pbar[k] = self.df_kd_n[j], self.df_kv_n[j], self.df_pbar_n[j]
+
+    @ti.kernel
+    def _df_pressure(self, weight: float):
+        """The step's pressure rho0 rho^_i^2 (K_density + K_divergence), from k = rho0 p / rho^2 (3.10), into the
+        read-outs' mean p_i += weight (that - p_i), weight = dt / (PRESSURE_MEAN_S + dt); fluid and wet walls. A
+        step's own sum swings with where its solve stopped; its time mean is the load."""
+        for a in range(self.fgrid.n_active[None]):
+            self._df_pressure_one(a, weight)
+        for j in range(self.df_n_wet[None]):
+            self._df_pressure_one(self.df_wet[j], weight)
+
+    @ti.func
+    def _df_pressure_one(self, i, weight):
+        r = self.df_rho[i]
+        p_step = self.rho0 * r * r * (self.df_kd[i] + self.df_kv[i])
+        pbar = self.df_pbar[i] + weight * (p_step - self.df_pbar[i])
+        self.df_pbar[i] = pbar
+        self.p[i] = pbar
+
+    @ti.kernel
+    def _df_from_pressure(self):
+        """K_density = rho0 p / rho^2 of the current pressure, fluid and walls (a start after WCSPH steps or a load:
+        the hydrostatic pressure of a fresh scene), K_divergence = 0."""
+        for i in range(self.n):
+            if i < self.fgrid.n_active[None] or i >= self.nf:
+                rho = self.rho[i]
+                self.df_kd[i] = ti.max(self.rho0 * self.p[i] / (rho * rho), 0.0)
+                self.df_kv[i] = 0.0
+                self.df_pbar[i] = self.p[i]
+
+    @ti.kernel
+    def _df_end(self):
+        """Back to WCSPH: rho = rho0 (p/B + 1)^(1/7) of DFSPH's pressure (eq. 16 inverted) and its pair factors."""
+        for a in range(self.fgrid.n_active[None]):
+            rho = eos.density(self.p[a], self.rho0, self.B)
+            self.rho[a] = rho
+            self._pair_factors(a, 1.0 / rho)
+
+    @ti.kernel
+    def _df_after_walls(self):
+        """After the walls' pass: p / rho^2 = 0 for the wall particles (the force pass sums no pressure), and the
+        wet walls' read-out pressure DFSPH's."""
+        for w in range(self.nf, self.n):
+            self.p_r2[w] = 0.0
+        for j in range(self.df_n_wet[None]):
+            w = self.df_wet[j]
+            self.p[w] = self.df_pbar[w]
+
+    @ti.kernel
+    def _df_kinetic(self, vel: ti.template()) -> float:
+        """sum_a m |v_a|^2 / 2 over the fluid."""
+        e = 0.0
+        for a in range(self.fgrid.n_active[None]):
+            e += 0.5 * self.mass * vel[a].norm_sqr()
+        return e
+
+    # ------------------------------------------------------------ the solves and the step
+    def _df_solve(self, vel, dt: float, density: bool, dt_cfl: float = 0.0) -> tuple:
+        """One solve (3.10): the warm start, then Jacobi iterations until the mean source is within the
+        tolerance (at least MIN_ITERATIONS for the density, one for the divergence); (iterations, error in %).
+        The density solve removes the share min(1, dt / dt_cfl) of the density's own error: a step shortened to
+        land on an output time would otherwise push it out at a speed of error / dt."""
+        p = self.params
+        ksum = self.df_kd if density else self.df_kv
+        tol = 0.01 * (p.dfsph_density_error if density else p.dfsph_divergence_error)
+        flag = min(1.0, dt / dt_cfl) if density and dt_cfl > 0.0 else (1.0 if density else 0.0)
+        self._df_source(vel, dt, flag, ksum)
+        self._df_warm(ksum, WARM_DENSITY if density else WARM_DIVERGENCE)
+        self._df_apply(vel, dt, ksum, 0)
+        err = self._df_source(vel, dt, flag, ksum)
+        it = 0
+        least = MIN_ITERATIONS if density else 1
+        while (err > tol or it < least) and it < p.dfsph_max_iterations:
+            self._df_apply(vel, dt, ksum, 1)
+            err = self._df_source(vel, dt, flag, ksum)
+            it += 1
+        return it, 100.0 * err
+
+    def _df_state(self) -> dict:
+        """The checkpoint's DFSPH part (ParticleState.state): the pressure sums K in the state's order, so that a
+        resumed run warm-starts as the run it continues (empty where no DFSPH step holds them)."""
+        if not self.df_ready:
+            return {}
+        return {"df_kd": self.df_kd.to_numpy(), "df_kv": self.df_kv.to_numpy(), "df_pbar": self.df_pbar.to_numpy()}
+
+    def _df_load_state(self, st: dict) -> None:
+        """After ParticleState.load_state: K back in the sorted order of the loaded particles (the fluid through
+        the load's sort, as _df_carry), rho^, alpha and the lists, and the pressure from K."""
+        self.df_ready = False
+        if "df_kd" not in st or self.params.pressure != "dfsph":
+            return
+        self._df_prepare()
+        saved = [np.asarray(st[k]) for k in ("df_kd", "df_kv", "df_pbar")]
+        for a, f_n in zip(saved, (self.df_kd_n, self.df_kv_n, self.df_pbar_n)):
+            f_n.from_numpy(a[: max(self.nf, 1)].astype(f_n.to_numpy().dtype))
+        self._df_carry(self.fgrid.perm)
+        for a, f in zip(saved, (self.df_kd, self.df_kv, self.df_pbar)):
+            full = f.to_numpy()
+            full[self.nf:] = a[self.nf:]  # the walls keep their order
+            f.from_numpy(full)
+        self._df_factors()
+        self._df_check_lists()
+        self._df_pressure(0.0)  # p = the mean carried in the checkpoint
+        self.df_ready = True
+        self._pressure_last = "dfsph"
+
+    def _df_check_lists(self):
+        if int(self.df_overflow[None]):
+            raise DivergenceError(self.t, self.step_count, "DFSPH neighbours",
+                                  f"more than {self.df_max_nb} within 2h of a particle",
+                                  "a compression the solve cannot hold: lower physics.dfsph_cfl or refine dx")
+
+    def _df_prepare(self):
+        """The solver's fields, and the walls' own sums (rho^_w), which only summation walls keep."""
+        self._df_fields()
+        if not (self._df_wall_sums or self.wall_models[self.wall_model].solid_sum) and self.nw:
+            self._wall_self_sums()
+            self._add_solid_beyond()
+            self._df_wall_sums = True
+
+    def _df_begin(self):
+        """The solver's state for the current particles: K from their pressure, the summation density and
+        alpha (a fresh scene, a load, or a switch from WCSPH)."""
+        self._df_prepare()
+        self._df_from_pressure()
+        self._df_factors()
+        self._df_check_lists()
+        self.df_ready = True
+
+    def _df_time_step(self, c, dt_max) -> tuple:
+        """(dt, dt_cfl): dt = min(dfsph_cfl h / (max |v| + dt_last max |a|), 0.25 sqrt(h / max |a|),
+        0.125 h^2 / nu_max, DT_MAX) (3.10), at most dt_max (in two even steps where one would leave less than
+        dt); dt_fixed where set."""
+        st = self.stats
+        a_max, v_max = float(st[A_MAX]), float(st[V_MAX])
+        for name, val in (("max |a|", a_max), ("max |v|", v_max)):
+            if not math.isfinite(val):
+                raise DivergenceError(self.t, self.step_count, name, val, self._hint())
+        dt = DT_MAX
+        v_est = v_max + (self.dt if self.dt > 0.0 else DT_MAX) * a_max
+        if v_est > 0.0:
+            dt = min(dt, self.params.dfsph_cfl * self.h / v_est)
+        if a_max > 0.0:
+            dt = min(dt, CFL_FORCE * math.sqrt(self.h / a_max))
+        nu_max = c.nu_m + float(st[NU_MAX])
+        if nu_max > 0.0:
+            dt = min(dt, CFL_VISCOUS * self.h * self.h / nu_max)
+        dt_cfl = dt
+        if self.params.dt_fixed is not None:
+            dt = self.params.dt_fixed
+        if dt_max is not None:
+            # a last step shorter than half the CFL step would carry its warm starts, sums of k = s alpha / dt^2,
+            # into the next step many times over: two even steps land instead
+            dt = dt_max if dt_max <= dt else (0.5 * dt_max if dt_max < 2.0 * dt else dt)
+        return dt, dt_cfl
+
+    def _step_dfsph(self, c, dt_max) -> float:
+        """One DFSPH step (3.10), one line a phase; the caller checks dt_max and times the first step."""
+        if not self.df_ready:
+            self._df_begin()
+        c = self._df_coefficients(c)
+        self._forces_phase(c)  # a_np: g, laminar, SPS, the walls' contact force (p = 0); the bed's stress
+        dt, dt_cfl = self._df_time_step(c, dt_max)
+        self._timed("update", self._df_kick, dt)  # v* = v^n + dt a_np
+        it_d, err_d = self._timed_value("pressure", self._df_solve, self.v_n, dt, True, dt_cfl)  # the density solve
+        df = self._df_zero_stats()
+        self._timed("update", self._df_drift, dt, c.eps_xsph, c.eps_xsph != 0.0, self.stats, df)
+        self._disp_measured = True
+        kick = self.audit.kick(self.stats, dt, False)  # the kick's works at v^n + dt a / 2
+        self._check(dt)  # the new state's divergence checks; on failure step n is still in place
+        self._timed("sort", self._sort)  # cell order for step n+1
+        self._df_carry(self.fgrid.perm)
+        self._timed("pressure", self._df_factors)  # rho^, alpha and the neighbour lists at r^{n+1}
+        self._df_check_lists()
+        ke0 = self._df_kinetic(self.v)
+        # the divergence's sum is kept as an impulse, K_v dt: its warm start then gives the velocity change of
+        # the last step, whatever the new dt (after a step shortened to land on an output, 10 times its own)
+        self._df_scale(self.df_kv, 1.0 / dt)
+        it_v, err_v = self._timed_value("pressure", self._df_solve, self.v, dt, False)  # the divergence solve
+        ke1 = self._df_kinetic(self.v)
+        self._df_pressure(dt / (PRESSURE_MEAN_S + dt))
+        self._df_scale(self.df_kv, dt)
+        # the walls' state (their ghost velocity) from the velocity the divergence solve left; no wall pressure
+        self._timed("walls", self._walls, dt, False, -1.0, True)
+        self._df_after_walls()
+        self.audit.book_dfsph(self.stats, kick, dt, float(df[DF_PROJECTION]) + (ke1 - ke0), float(df[DF_GRAVITY]),
+                              self._xsph_on(), self.wall_fn)
+        self.solver_stats = {"iterations_density": it_d, "density_error": err_d, "iterations_divergence": it_v,
+                             "divergence_error": err_v}
+        self.verlet_steps = 0  # a switch to Verlet starts with an Euler step
+        self.grad_valid = False  # present's grad v of the new state: recomputed by the next force phase
+        self._close_step(dt, dt_cfl)
+        return dt
+
+    def _df_coefficients(self, c):
+        """The force pass's coefficients under DFSPH: the two-pass scheme's, without -v div v (zero by
+        construction where div v = 0, physics.md 3.4.1) and delta-SPH (the density is a kernel sum)."""
+        return dataclasses.replace(c, div_v=0, delta_coeff=0.0, verlet=False, force_options=0)
+
+    def _df_zero_stats(self):
+        return np.zeros(DF_N, np.float64 if self.real == ti.f64 else np.float32)
+
+    def _timed_value(self, phase, fn, *args):
+        t0 = time.perf_counter()
+        out = fn(*args)
+        self.phase_time[phase] += time.perf_counter() - t0
+        return out

@@ -1,0 +1,139 @@
+"""Divergence-free SPH (solver/dfsph.py, docs/physics.md 3.10): the solves reach their tolerances, the tank at
+rest holds its hydrostatic pressure, the energy audit closes with the projection's work booked, a live switch
+and a checkpoint carry the pressure over."""
+import numpy as np
+import pytest
+
+from solver import ConfigError, Params, Simulation, scene
+
+G = 9.81
+
+
+def _run(sc, t_end, **params):
+    sim = Simulation(sc, Params(pressure="dfsph", **params))
+    sim.advance_to(t_end)
+    return sim
+
+
+def test_the_density_solve_leaves_the_compression_within_its_tolerance():
+    """After each step the new positions' summation density (computed afresh) is compressed, on the mean over
+    the fluid and the wet walls, by no more than a few times the tolerance: the solve predicts it to first order in
+    dt (the dam break's falling column at 7.3 mm, where the solve works hardest)."""
+    sim = Simulation(scene.dam_break(dx=0.0073, walls="summation"), Params(method="sph", pressure="dfsph"))
+    tol = 0.01 * sim.params.dfsph_density_error
+    for _ in range(30):
+        sim.step()
+        st = sim.solver_stats
+        assert st["iterations_density"] < sim.params.dfsph_max_iterations
+        assert st["density_error"] <= sim.params.dfsph_density_error
+        nf, wet = sim.nf, sim.df_wet.to_numpy()[: sim.df_n_wet[None]]
+        rho = sim.df_rho.to_numpy()
+        compression = np.concatenate([np.maximum(rho[:nf] - 1.0, 0.0), np.maximum(rho[wet] - 1.0, 0.0)])
+        assert compression.mean() < 5 * tol
+        assert compression.max() < 0.01  # no particle 1 % compressed
+
+
+def test_the_divergence_solve_leaves_the_density_rate_within_its_tolerance():
+    """The velocity after a step compresses the fluid, over the next dt, by at most the divergence tolerance on
+    the mean (the same source the solve iterates on, evaluated once more)."""
+    sim = Simulation(scene.dam_break(dx=0.0073, walls="summation"), Params(method="sph", pressure="dfsph"))
+    sim.advance_to(0.1)
+    err = sim._df_source(sim.v, sim.dt, 0.0, sim.df_kv)
+    assert err <= 0.01 * sim.params.dfsph_divergence_error * 1.0001
+    assert sim.solver_stats["iterations_divergence"] >= 1
+
+
+def test_a_tank_at_rest_keeps_its_hydrostatic_pressure_and_holds_still():
+    """The tank at rest (8 mm, sph, 1 s): the read-out pressure at mid-depth and in the bottom layer, averaged
+    over t >= 0.5 s, within 3.5 % of rho0 g (H - y) (measured: 2.3 and 2.9 % low), nothing into the walls, and
+    the strict rule: no growth of the RMS speed from 0.5 s to 1 s and below 2 % of sqrt(g H)."""
+    sc = scene.tank_at_rest(0.008, walls="summation")
+    sim = Simulation(sc, Params(method="sph", pressure="dfsph"))
+    H = sc.info["depth"]
+    rms, mid, bottom = {}, [], []
+    for k in range(1, 101):
+        sim.advance_to(0.01 * k)
+        s = sim.snapshot()
+        f = s.fluid
+        y = s.x[f, 1]
+        speed = np.linalg.norm(s.v[f], axis=1)
+        rms[k] = np.sqrt((speed ** 2).mean())
+        if k >= 50:
+            band = np.abs(y - H / 2) < 0.008
+            mid.append(np.mean(s.p[f][band] / (1000.0 * G * (H - y[band]))))
+            low = y < 0.008
+            bottom.append(np.mean(s.p[f][low]) / (1000.0 * G * (H - 0.004)))
+    assert abs(np.mean(mid) - 1.0) < 0.035
+    assert abs(np.mean(bottom) - 1.0) < 0.035
+    assert sim.max_wall_depth == 0.0 and not sim.lost_particles()
+    at_half = np.mean([rms[k] for k in range(45, 51)])
+    at_one = np.mean([rms[k] for k in range(95, 101)])
+    assert at_one <= at_half and at_one < 0.02 * np.sqrt(G * H)
+
+
+@pytest.mark.parametrize("method", ["sph", "present"])
+def test_the_energy_budget_closes_with_the_projection_booked(method):
+    """Dam break at 7.3 mm to 0.4 s (the impact included): the closure within 1e-4 of E0, and the pressure
+    solves' work dissipates (an incompressible impact loses energy; a solve that put energy in would show)."""
+    sim = _run(scene.dam_break(dx=0.0073, walls="summation"), 0.4, method=method)
+    e = sim.energy()
+    assert abs(e["closure"]) < 1e-4 * e["total_0"]
+    assert e["works"]["projection"] < 0.0
+    assert e["internal"] == 0.0 and e["walls_stored"] == 0.0  # an incompressible fluid stores none
+
+
+def test_a_live_switch_carries_the_pressure_over_and_the_budget_closes():
+    """WCSPH -> DFSPH -> WCSPH on the dam break: the audit's reference moves by the internal energies one scheme
+    stores, so the closure stays small; the first DFSPH step starts from WCSPH's pressure (no jolt: the kinetic
+    energy changes by less than its gravity share), and WCSPH's density returns from DFSPH's pressure."""
+    sim = Simulation(scene.dam_break(dx=0.0073, walls="summation"), Params(method="sph"))
+    sim.advance_to(0.1)
+    ke0 = sim.energy()["kinetic"]
+    sim.params.pressure = "dfsph"
+    sim.step()
+    assert abs(sim.energy()["kinetic"] - ke0) < 0.05 * ke0
+    sim.advance_to(0.2)
+    s = sim.snapshot()
+    p_df, ke1 = s.p[s.fluid].mean(), sim.energy()["kinetic"]
+    sim.params.pressure = "wcsph"
+    sim.step()
+    s = sim.snapshot()
+    assert abs(s.p[s.fluid].mean() - p_df) < 0.1 * p_df
+    assert abs(sim.energy()["kinetic"] - ke1) < 0.05 * ke1
+    sim.advance_to(0.25)
+    e = sim.energy()
+    assert abs(e["closure"]) < 5e-3 * e["total_0"]
+
+
+def test_a_resumed_run_continues_bit_identically():
+    """state() / load_state() carry the pressure sums, so the warm start of a resumed run is the same."""
+    sc = scene.dam_break(dx=0.0073, walls="summation")
+    a = _run(sc, 0.06, method="present")
+    st = a.state()
+    a.advance_to(0.09)
+    b = Simulation(sc, Params(method="present", pressure="dfsph"))
+    b.load_state(st)
+    b.advance_to(0.09)
+    sa, sb = a.snapshot(), b.snapshot()
+    assert np.array_equal(sa.x, sb.x) and np.array_equal(sa.v, sb.v)
+
+
+def test_a_3d_tank_holds():
+    """The 3D tank at rest (16 mm, dbc walls, whose sums DFSPH takes as the walls' own; the free-slip side walls
+    smooth planes): 0.3 s without a leak, the bottom
+    pressure within 5 % of hydrostatic."""
+    sc = scene.tank_at_rest(0.016, dim=3, walls="dbc")
+    sim = _run(sc, 0.3, method="sph")
+    s = sim.snapshot()
+    f = s.fluid
+    low = s.x[f, 1] < 0.016
+    H = sc.info["depth"]
+    assert abs(np.mean(s.p[f][low]) / (1000.0 * G * (H - 0.008)) - 1.0) < 0.05
+    assert sim.max_wall_depth == 0.0 and not sim.lost_particles()
+
+
+def test_bad_solver_settings_are_refused():
+    with pytest.raises(ConfigError, match="pressure"):
+        Params(pressure="iisph")
+    with pytest.raises(ConfigError, match="dfsph_density_error"):
+        Params(dfsph_density_error=0.0)
