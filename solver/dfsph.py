@@ -1,23 +1,23 @@
 """Divergence-free SPH (Bender & Koschier 2015, 2017), the incompressible pressure solver of
 `physics.pressure: dfsph` (physics.md 3.10).
 
-The fluid's density is the kernel sum over the fluid and the wall particles, rho^_a = sum_b V W_ab with
-V = m / rho0 = dx^d for every particle (the walls lie on the fluid's lattice, so they are Akinci et al.'s
-(2012) boundary samples with their own volume), and the pressure is what keeps it at rho0. A step:
+Every particle has the volume V = m / rho0 = dx^d (the walls lie on the fluid's lattice: Akinci et al.'s (2012)
+boundary samples with their own volume). The fluid's density is rho^_a = sum_b V W_ab over fluid and walls; a
+wall particle's is its own sum over the walls and the solid beyond plus sum_f V W_wf. The fluid particles and the
+wall particles with fluid near carry the constraints rho^_i <= 1 with multipliers k_i = rho0 p_i / rho_i^2 >= 0,
+whose force -sum_i k_i grad_a rho^_i is the pair form -dt sum_b V (k_a + k_b) grad_a W_ab. A step:
 
     a_np      = g + laminar + SPS + the walls' contact force     the force pass with p = 0 (3.4, 3.6)
-    v*        = v^n + dt a_np                                    dt = dfsph_cfl h / max |v| (3.10)
-    v*       -= dt sum_b V (k_a + k_b) grad_a W_ab (+ walls: V k_a grad_a W_ab)   until the predicted density
-                rho^_a + dt sum_b V (v*_a - v*_b) . grad_a W_ab is 1 within dfsph_density_error
+    v*        = v^n + dt a_np                                    dt = dfsph_cfl h / max |v|, at most DT_MAX
+    v*       -= dt sum_b V (k_a + k_b) grad_a W_ab               the density solve: Jacobi steps until the
+                predicted density rho^_i + dt sum_b V (v*_i - v*_b) . grad_i W_ib is 1 within dfsph_density_error
     r^{n+1}   = r^n + dt (v* + XSPH),  v^{n+1} = v*
-    the same correction of v^{n+1} at r^{n+1}, with the density rate as its source (the divergence solve)
+    the divergence solve at r^{n+1}: the same, with the density rate over dt as the source
 
-Each iteration is a Jacobi step on the pressure Poisson equation: k_a = s_a alpha_a / dt^2 for a source
-s_a >= 0 (a compression; an expansion is a free surface and gets no pull), with the DFSPH factor
-alpha_a = 1 / (|sum_b V grad W_ab|^2 + sum_f V^2 |grad W_af|^2), which makes one particle's step exact while
-its neighbours stand still. k = rho0 p / rho^2 [m^2/s^2], so the pressure a probe reads is
-p_a = rho0 rho^_a^2 (K_density + K_divergence), the sums of k over the step's iterations. Each solve starts from
-half the last step's sum where the particle is compressed (SPlisHSPlasH's warm start).
+A Jacobi step gives k_i = max(s_i, 0) alpha_i / dt^2 for the source s_i (an expansion, a free surface, gets no
+pull), alpha_i = 1 / (|sum_b V grad W_ib|^2 + sum_f V^2 |grad W_if|^2), at most a half space's; each solve
+starts from half the last step's sum K where the particle is compressed (SPlisHSPlasH's warm start). The
+read-outs' pressure is the mean over PRESSURE_MEAN_S of the steps' rho0 rho^^2 (K_density + K_divergence).
 
 Energy (physics.md 3.4.2): there is no internal energy. The audit books the kick's terms with the velocity the
 step applies them at, v^n + dt a / 2 with a = (v^{n+1} - v^n) / dt, the pressure's share of it and the
@@ -40,24 +40,23 @@ from .passes import A_MAX, KICK_POWERS, NEXT_SLOTS, NU_MAX, P_DELTA, P_WALL_IE, 
 from .scene import WALL_SLIP
 
 # the longest step [s]: on the tank at rest (8 mm, sph, 1 s) the density solve reaches its 100-iteration cap at 5 ms
-# (SPlisHSPlasH's default cap) and the RMS speed grows to 3 % of sqrt(g H); at 2 ms it takes 30 iterations a step
-# and holds 1.4 %
+# (SPlisHSPlasH's default cap) and the RMS speed grows to 3 % of sqrt(g H); at 2 ms it takes 11 iterations a step
+# and holds 1.2 % (physics.md 3.10)
 DT_MAX = 2e-3
 # the share of the last step's pressure sum a solve starts from, where the particle is compressed (SPlisHSPlasH's
 # half: the increments are >= 0, and the whole sum would ratchet; a tank at rest diverged in 6 steps)
 WARM_DENSITY, WARM_DIVERGENCE = 0.5, 0.5
-
-MIN_ITERATIONS = 2
+MIN_ITERATIONS = 2  # of the density solve (SPlisHSPlasH); the divergence solve runs at least one
 # the read-outs' pressure (probes, snapshots) is the steps' own averaged over this time [s], following each particle:
 # a step's sum K swings with where its solve stopped (the tank at rest at 8 mm: 0.67 +- 0.27 of the hydrostatic
 # pressure at mid-depth from sample to sample, its time mean 0.980); the probes' 1 ms sampling stays resolved
 PRESSURE_MEAN_S = 5e-3
 # the neighbour list's rows: twice the full lattice's neighbours within 2h = 2.6 dx (21 in 2D, 73 in 3D, h = 1.3 dx);
-# a particle with more (a compression of 40 %, or h_factor above 1.8) stops the run (_df_factors)
-MAX_NEIGHBOURS = {2: 48, 3: 160}  # of the density solve (SPlisHSPlasH); the divergence solve runs at least one
-# the DFSPH slots of Simulation.df_stats: the pressure's kick work, the gravity mismatch, a kinetic energy
-DF_PROJECTION, DF_GRAVITY, DF_KINETIC = 0, 1, 2
-DF_N = 4
+# a particle with more (twice the lattice's density, or h_factor above 1.8) stops the run (_df_check_lists)
+MAX_NEIGHBOURS = {2: 48, 3: 160}
+# the slots of the drift's reductions (_df_drift): the pressure's share of the kick's work, the gravity mismatch
+DF_PROJECTION, DF_GRAVITY = 0, 1
+DF_N = 2
 
 
 def lattice_gradient_square(dim: int, dx: float, h: float) -> float:
@@ -125,6 +124,13 @@ class DivergenceFree:
         return g
 
     @ti.func
+    def _df_neighbour(self, gi: ti.template(), grid: ti.template(), xa, b):
+        """(b within 2h of xa, q = r / h, V grad_a W_ab with a smooth plane's normal part only)."""
+        r_ab, r2, q, F, _ = self._pair_geometry(grid, xa, b)
+        near = ti.static(1e-12 * self.h * self.h) < r2 < ti.static((K.SUPPORT * self.h) ** 2)
+        return near, q, ti.static(self.mass / self.rho0) * self._df_gradient(gi, b, F * r_ab)
+
+    @ti.func
     def _df_push(self, i, j, g):
         """Neighbour j of row i into the neighbour list, with V grad_i W_ij (the list holds MAX_NEIGHBOURS)."""
         k = self.df_nbn[i]
@@ -156,10 +162,9 @@ class DivergenceFree:
                 for s in range(grid.n_segments):
                     b0, b1 = grid.segment(c, s)
                     for b in range(b0, b1):
-                        r_ab, r2, q, F, _ = self._pair_geometry(grid, xa, b)
-                        if tiny2 < r2 < support2:
+                        near, q, g = self._df_neighbour(gi, grid, xa, b)
+                        if near:
                             rho_hat += V * K.w(q, ti.static(self.w_norm))
-                            g = V * self._df_gradient(gi, b, F * r_ab)
                             self._df_push(a, b, g)
                             G += g
                             if ti.static(gi == 0):
