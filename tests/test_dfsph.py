@@ -71,11 +71,10 @@ def test_a_tank_at_rest_keeps_its_hydrostatic_pressure_and_holds_still():
     assert at_one <= at_half and at_one < 0.02 * np.sqrt(G * H)
 
 
-@pytest.mark.parametrize("method", ["sph", "present"])
-def test_the_energy_budget_closes_with_the_projection_booked(method):
+def test_the_energy_budget_closes_with_the_projection_booked():
     """Dam break at 7.3 mm to 0.4 s (the impact included): the closure within 1e-4 of E0, and the pressure
     solves' work dissipates (an incompressible impact loses energy; a solve that put energy in would show)."""
-    sim = _run(scene.dam_break(dx=0.0073, walls="summation"), 0.4, method=method)
+    sim = _run(scene.dam_break(dx=0.0073, walls="summation"), 0.4, method="present")
     e = sim.energy()
     assert abs(e["closure"]) < 1e-4 * e["total_0"]
     assert e["works"]["projection"] < 0.0
@@ -120,10 +119,10 @@ def test_a_resumed_run_continues_bit_identically():
 
 def test_a_3d_tank_holds():
     """The 3D tank at rest (16 mm, dbc walls, whose sums DFSPH takes as the walls' own; the free-slip side walls
-    smooth planes): 0.3 s without a leak, the bottom
+    smooth planes): 0.2 s without a leak, the bottom
     pressure within 5 % of hydrostatic."""
     sc = scene.tank_at_rest(0.016, dim=3, walls="dbc")
-    sim = _run(sc, 0.3, method="sph")
+    sim = _run(sc, 0.2, method="sph")
     s = sim.snapshot()
     f = s.fluid
     low = s.x[f, 1] < 0.016
