@@ -58,8 +58,8 @@ def taichi_cpu():
 # fresh runtime would invalidate)
 GROUP_BY_FUNCTION = ("test_tank_at_rest.py", "test_lanes.py")
 # the groups that start first, longest first (the others follow in file order)
-LONG_GROUPS = (  # measured with the cache warm, 2 workers on 2 cores: 53 .. 9 worker seconds
-    "test_robustness.py", "test_tank_at_rest.py::test_tank_at_rest_holds", "test_energy.py",
+LONG_GROUPS = (  # measured with the cache warm, 2 workers on 2 cores: 53 .. 9 worker seconds (test_dfsph.py 45)
+    "test_robustness.py", "test_dfsph.py", "test_tank_at_rest.py::test_tank_at_rest_holds", "test_energy.py",
     "test_tank_at_rest.py::test_the_kernel_correction_keeps_the_tank_at_rest", "test_compare.py", "test_channel.py",
     "test_tank_at_rest.py::test_settled_tank_at_rest", "test_wall_function.py",
     "test_tank_at_rest.py::test_the_symplectic_scheme_keeps_the_tank_at_rest", "test_cli.py", "test_simulation.py",
