@@ -34,7 +34,7 @@ from .colours import snapshot_label
 from .fileio import WriteQueue, atomic_savez, atomic_write_text, json_text
 from .outdir import (METRICS_CSV, PROBES_CSV, PVD, RUN_JSON, SNAP_INTERRUPTED, SNAP_LAST, SNAPSHOTS_DIR, VTK_DIR,
                      frame_file, snapshot_name, subfolder, vtk_file)
-from .progress import Progress
+from .progress import Progress, solver_text
 from .provenance import machine, versions
 
 
@@ -139,14 +139,6 @@ class SignalGuard:
     def check(self) -> None:
         if self.signum is not None:
             raise exits.Interrupted(self.signum)
-
-
-def solver_text(sim) -> str:
-    """The progress line's DFSPH part: the last step's density-solve iterations and the compression left."""
-    if sim.params.pressure != "dfsph":
-        return ""
-    st = sim.solver_stats
-    return f"  dfsph {st['iterations_density']} it, {st['density_error']:.3f} %"
 
 
 def advance(sim, t_target: float, guard: SignalGuard | None = None, progress=None, on_step=None,
@@ -262,8 +254,7 @@ class Run:
         self.frames_written = len(self.rows)  # on disk (the writer counts them)
         self.last_snapshot_t = float(resume.state["t"]) if resume else None
         self.lost_warned = len(resume.state.get("lost_ids", ())) if resume else 0
-        # the probes (solver.probes.Probes, made once the Simulation is), their rows, the next multiple of
-        # time.probe_interval to sample at, and the stepping thread's time spent sampling
+        # the probes (solver.probes.Probes), their rows, the next multiple of time.probe_interval, the time sampling
         self.probes = None
         self.probe_log = (ProbeLog(probe_specs.columns_of(cfg["probes"], cfg["scene"]["dim"]),
                                    resume.probe_lines if resume else ()) if cfg.get("probes") else None)

@@ -61,3 +61,12 @@ class Progress:
         if self.enabled and self.tty:
             self.stream.write("\n")
             self.stream.flush()
+
+
+def solver_text(sim) -> str:
+    """The progress line's DFSPH part (physics.md 3.10): the last step's density-solve iterations and the
+    compression left; empty under WCSPH."""
+    if sim.params.pressure != "dfsph":
+        return ""
+    st = sim.solver_stats
+    return f"  dfsph {st['iterations_density']} it, {st['density_error']:.3f} %"

@@ -136,3 +136,19 @@ def test_bad_solver_settings_are_refused():
         Params(pressure="iisph")
     with pytest.raises(ConfigError, match="dfsph_density_error"):
         Params(dfsph_density_error=0.0)
+
+
+def test_the_metrics_and_the_progress_line_show_the_solves():
+    """metrics.csv's solver columns and the progress line carry the last step's solves; empty under WCSPH."""
+    from app import metrics
+    from app.progress import solver_text
+    sc = scene.dam_break(dx=0.0146, walls="summation")
+    sim = _run(sc, 0.05, method="sph")
+    row = metrics.frame_metrics(sim.snapshot(), sc, sim.energy(), sim.wall_report(), sim.solver_stats)
+    assert row["solver_iterations"] == sim.solver_stats["iterations_density"] >= 2
+    assert 0.0 <= row["solver_density_error"] <= sim.params.dfsph_density_error
+    assert row["max_density_error"] >= 0.0 and row["internal_energy"] == 0.0
+    assert solver_text(sim).startswith("  dfsph ") and "it," in solver_text(sim)
+    sim.params.pressure = "wcsph"
+    assert solver_text(sim) == ""
+    assert metrics.frame_metrics(sim.snapshot(), sc)["solver_iterations"] is None
