@@ -27,7 +27,6 @@ as `integrator` (first order in dt).
 """
 import dataclasses
 import math
-import time
 
 import numpy as np
 import taichi as ti
@@ -498,10 +497,9 @@ class DivergenceFree:
         self._forces_phase(c)  # a_np: g, laminar, SPS, the walls' contact force (p = 0); the bed's stress
         dt, dt_cfl = self._df_time_step(c, dt_max)
         self._timed("update", self._df_kick, dt)  # v* = v^n + dt a_np
-        it_d, err_d = self._timed_value("pressure", self._df_solve, self.v_n, dt, True, dt_cfl)  # the density solve
+        it_d, err_d = self._timed("pressure", self._df_solve, self.v_n, dt, True, dt_cfl)  # the density solve
         df = self._df_zero_stats()
-        self._timed("update", self._df_drift, dt, c.eps_xsph, c.eps_xsph != 0.0, self.stats, df)
-        self._disp_measured = True
+        self._timed("update", self._df_drift, dt, c.eps_xsph, c.eps_xsph != 0.0, self.stats, df)  # r^{n+1}, checks
         kick = self.audit.kick(self.stats, dt, False)  # the kick's works at v^n + dt a / 2
         self._check(dt)  # the new state's divergence checks; on failure step n is still in place
         self._timed("sort", self._sort)  # cell order for step n+1
@@ -512,7 +510,7 @@ class DivergenceFree:
         # the divergence's sum is kept as an impulse, K_v dt: its warm start then gives the velocity change of
         # the last step, whatever the new dt (after a step shortened to land on an output, 10 times its own)
         self._df_scale(self.df_kv, 1.0 / dt)
-        it_v, err_v = self._timed_value("pressure", self._df_solve, self.v, dt, False)  # the divergence solve
+        it_v, err_v = self._timed("pressure", self._df_solve, self.v, dt, False)  # the divergence solve
         ke1 = self._df_kinetic(self.v)
         self._df_pressure(dt / (PRESSURE_MEAN_S + dt))
         self._df_scale(self.df_kv, dt)
@@ -535,9 +533,3 @@ class DivergenceFree:
 
     def _df_zero_stats(self):
         return np.zeros(DF_N, np.float64 if self.real == ti.f64 else np.float32)
-
-    def _timed_value(self, phase, fn, *args):
-        t0 = time.perf_counter()
-        out = fn(*args)
-        self.phase_time[phase] += time.perf_counter() - t0
-        return out

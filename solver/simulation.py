@@ -480,11 +480,13 @@ class Simulation(ParticleState, WallPass, ParticlePasses, LanePasses, Divergence
         return steps
 
     def _timed(self, phase, fn, *args):
+        """fn(*args), its wall time added to phase_time[phase]; returns what fn returns."""
         t0 = time.perf_counter()
-        fn(*args)
+        out = fn(*args)
         if self.profile:
             ti.sync()
         self.phase_time[phase] += time.perf_counter() - t0
+        return out
 
     def _check(self, dt):
         st = self.stats
