@@ -79,7 +79,10 @@ class Params:
         return DEFAULT_DELTA_SPH[self.method] if self.delta_sph is None else float(self.delta_sph)
 
     def diffusion_label(self) -> str:
-        """The density diffusion in use, for labels: 'delta-SPH 0.1' or 'no density diffusion'."""
+        """The density diffusion in use, for labels: 'delta-SPH 0.1' or 'no density diffusion'; under DFSPH, which
+        has none and whose -v div v term is zero (physics.md 3.10), 'DFSPH, div v = 0'."""
+        if self.pressure == "dfsph":
+            return "DFSPH, div v = 0"
         d = self.effective_delta_sph
         return f"delta-SPH {d:g}" if d > 0 else "no density diffusion"
 

@@ -139,7 +139,8 @@ def test_bad_solver_settings_are_refused():
 
 
 def test_the_metrics_and_the_progress_line_show_the_solves():
-    """metrics.csv's solver columns and the progress line carry the last step's solves; empty under WCSPH."""
+    """metrics.csv's solver columns and the progress line carry the last step's solves, and the frames' label
+    says DFSPH; empty (the usual label) under WCSPH."""
     from app import metrics
     from app.progress import solver_text
     sc = scene.dam_break(dx=0.0146, walls="summation")
@@ -149,6 +150,7 @@ def test_the_metrics_and_the_progress_line_show_the_solves():
     assert 0.0 <= row["solver_density_error"] <= sim.params.dfsph_density_error
     assert row["max_density_error"] >= 0.0 and row["internal_energy"] == 0.0
     assert solver_text(sim).startswith("  dfsph ") and "it," in solver_text(sim)
+    assert sim.snapshot().params["density_diffusion"] == "DFSPH, div v = 0"  # the frames' label
     sim.params.pressure = "wcsph"
-    assert solver_text(sim) == ""
+    assert solver_text(sim) == "" and sim.params.diffusion_label() == "no density diffusion"
     assert metrics.frame_metrics(sim.snapshot(), sc)["solver_iterations"] is None
