@@ -35,7 +35,7 @@ from . import backend, eos, terms
 from . import kernel as K
 from .errors import DivergenceError
 from .params import CFL_FORCE, CFL_VISCOUS
-from .passes import A_MAX, KICK_POWERS, NEXT_SLOTS, NU_MAX, P_DELTA, P_WALL_IE, P_XSPH, V_MAX, WITH_XSPH
+from .passes import A_MAX, DISP2_MAX, KICK_POWERS, NEXT_SLOTS, NU_MAX, P_DELTA, P_WALL_IE, P_XSPH, V_MAX, WITH_XSPH
 from .scene import WALL_SLIP
 
 # the longest step [s]: on the tank at rest (8 mm, sph, 1 s) the density solve reaches its 100-iteration cap at 5 ms
@@ -63,10 +63,7 @@ def lattice_gradient_square(dim: int, dx: float, h: float) -> float:
     reach = int(np.ceil(K.SUPPORT * h / dx))
     axes = np.meshgrid(*[np.arange(-reach, reach + 1)] * dim, indexing="ij")
     r = dx * np.sqrt(sum(a.astype(float) ** 2 for a in axes)).ravel()
-    q = r[r > 0] / h
-    t2, t1 = np.maximum(2.0 - q, 0.0), np.maximum(1.0 - q, 0.0)
-    dw = K.norm(dim, h) / h * 0.75 * (-t2 * t2 + 4.0 * t1 * t1)  # kernel.dw
-    return float(np.sum((dx ** dim * dw) ** 2))
+    return float(np.sum((dx ** dim * K.dw_np(r[r > 0], h, dim)) ** 2))
 
 
 class _FieldOwner:
@@ -81,6 +78,7 @@ class DivergenceFree:
         """The solver's state (from __init__); its fields come with the first DFSPH step (_df_fields), so that a
         WCSPH run allocates none and keeps its kernels' compiled forms (Taichi keys them on the fields)."""
         self.df_fields = None
+        self.df_stats = np.zeros(DF_N, np.float64 if self.real == ti.f64 else np.float32)  # the drift's reductions
         self.df_ready = False  # the K sums and the summation density belong to the current state
         self._df_wall_sums = False  # wall_sum holds the walls' own kernel sums (summation walls compute them)
         self.df_max_nb = MAX_NEIGHBOURS[self.dim]
@@ -202,7 +200,7 @@ class DivergenceFree:
                 self.df_kd[w], self.df_kv[w], self.df_k[w] = 0.0, 0.0, 0.0
 
     @ti.func
-    def _df_increment(self, i, src, dt, ksum: ti.template()):
+    def _df_increment(self, i, src, dt):
         """k_i = s_i alpha_i / dt^2 for a compression s_i > 0, else 0 (a free surface pulls nothing): the Jacobi
         step that would make particle i's own density exact while its neighbours stood still; returns
         max(s_i, 0), its error."""
@@ -227,7 +225,7 @@ class DivergenceFree:
         return rate
 
     @ti.kernel
-    def _df_source(self, vel: ti.template(), dt: float, density: float, ksum: ti.template()) -> float:
+    def _df_source(self, vel: ti.template(), dt: float, density: float) -> float:
         """Each fluid and wet wall particle's source s_i and Jacobi increment (_df_increment): s_i is the
         predicted density error density (rho^_i - 1) + dt sum_j V (v_i - v_j) . grad_i W_ij (density > 0, the
         share of the position's error this step removes), or the divergence's density change
@@ -235,11 +233,11 @@ class DivergenceFree:
         total = 0.0
         for a in range(self.fgrid.n_active[None]):
             src = dt * self._df_rate(a, vel) + density * (self.df_rho[a] - 1.0)
-            total += self._df_increment(a, src, dt, ksum)
+            total += self._df_increment(a, src, dt)
         for k in range(self.df_n_wet[None]):
             w = self.df_wet[k]
             src = dt * self._df_rate(w, vel) + density * (self.df_rho[w] - 1.0)
-            total += self._df_increment(w, src, dt, ksum)
+            total += self._df_increment(w, src, dt)
         return total / ti.max(self.fgrid.n_active[None] + self.df_n_wet[None], 1)
 
     @ti.kernel
@@ -399,15 +397,15 @@ class DivergenceFree:
         ksum = self.df_kd if density else self.df_kv
         tol = 0.01 * (p.dfsph_density_error if density else p.dfsph_divergence_error)
         flag = min(1.0, dt / dt_cfl) if density and dt_cfl > 0.0 else (1.0 if density else 0.0)
-        self._df_source(vel, dt, flag, ksum)
+        self._df_source(vel, dt, flag)
         self._df_warm(ksum, WARM_DENSITY if density else WARM_DIVERGENCE)
         self._df_apply(vel, dt, ksum, 0)
-        err = self._df_source(vel, dt, flag, ksum)
+        err = self._df_source(vel, dt, flag)
         it = 0
         least = MIN_ITERATIONS if density else 1
         while (err > tol or it < least) and it < p.dfsph_max_iterations:
             self._df_apply(vel, dt, ksum, 1)
-            err = self._df_source(vel, dt, flag, ksum)
+            err = self._df_source(vel, dt, flag)
             it += 1
         return it, 100.0 * err
 
@@ -498,7 +496,8 @@ class DivergenceFree:
         dt, dt_cfl = self._df_time_step(c, dt_max)
         self._timed("update", self._df_kick, dt)  # v* = v^n + dt a_np
         it_d, err_d = self._timed("pressure", self._df_solve, self.v_n, dt, True, dt_cfl)  # the density solve
-        df = self._df_zero_stats()
+        df = self.df_stats
+        df[:] = 0.0
         self._timed("update", self._df_drift, dt, c.eps_xsph, c.eps_xsph != 0.0, self.stats, df)  # r^{n+1}, checks
         kick = self.audit.kick(self.stats, dt, False)  # the kick's works at v^n + dt a / 2
         self._check(dt)  # the new state's divergence checks; on failure step n is still in place
@@ -514,8 +513,10 @@ class DivergenceFree:
         ke1 = self._df_kinetic(self.v)
         self._df_pressure(dt / (PRESSURE_MEAN_S + dt))
         self._df_scale(self.df_kv, dt)
-        # the walls' state (their ghost velocity) from the velocity the divergence solve left; no wall pressure
-        self._timed("walls", self._walls, dt, False, -1.0, True)
+        # the walls' state (their ghost velocity) from the velocity the divergence solve left; no wall pressure. The
+        # drift's displacement lets the 3D walls' pass skip the wall particles that stay dry (WallPass._walls)
+        disp = math.sqrt(max(float(self.stats[DISP2_MAX]), 0.0))
+        self._timed("walls", self._walls, dt, False, disp, True)
         self._df_after_walls()
         self.audit.book_dfsph(self.stats, kick, dt, float(df[DF_PROJECTION]) + (ke1 - ke0), float(df[DF_GRAVITY]),
                               self._xsph_on(), self.wall_fn)
@@ -530,6 +531,3 @@ class DivergenceFree:
         """The force pass's coefficients under DFSPH: the two-pass scheme's, without -v div v (zero by
         construction where div v = 0, physics.md 3.4.1) and delta-SPH (the density is a kernel sum)."""
         return dataclasses.replace(c, div_v=0, delta_coeff=0.0, verlet=False, force_options=0)
-
-    def _df_zero_stats(self):
-        return np.zeros(DF_N, np.float64 if self.real == ti.f64 else np.float32)

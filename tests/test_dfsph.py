@@ -33,14 +33,27 @@ def test_the_density_solve_leaves_the_compression_within_its_tolerance():
         assert compression.max() < 0.01  # no particle 1 % compressed
 
 
-def test_the_divergence_solve_leaves_the_density_rate_within_its_tolerance():
-    """The velocity after a step compresses the fluid, over the next dt, by at most the divergence tolerance on
-    the mean (the same source the solve iterates on, evaluated once more)."""
-    sim = Simulation(scene.dam_break(dx=0.0073, walls="summation"), Params(method="sph", pressure="dfsph"))
-    sim.advance_to(0.1)
-    err = sim._df_source(sim.v, sim.dt, 0.0, sim.df_kv)
-    assert err <= 0.01 * sim.params.dfsph_divergence_error * 1.0001
-    assert sim.solver_stats["iterations_divergence"] >= 1
+def test_the_divergence_solve_removes_an_imposed_compression():
+    """A tank at rest given the velocity u = 1 m/s sin(2 pi x / L), which converges on the middle: the divergence
+    solve brings the fluid's density change over dt, measured by the continuity pass of WCSPH (an independent
+    code path, Simulation.density_rate), from over 5 times its tolerance to within it (the solve's own mean also
+    counts the wet walls, about a tenth as many). Without the solve it stays where it was."""
+    sc = scene.tank_at_rest(0.01, walls="summation")
+    sim = Simulation(sc, Params(method="sph", pressure="dfsph"))
+    sim._df_begin()
+    nf, dt, tol = sim.nf, 2e-3, 0.01 * sim.params.dfsph_divergence_error
+    v = np.zeros_like(sim.v.to_numpy())
+    v[:nf, 0] = 1.0 * np.sin(2 * np.pi * sim.x.to_numpy()[:nf, 0] / sc.info["tank_length"])
+    sim.v.from_numpy(v)
+
+    def compression():
+        rate = sim.density_rate()[sim.pid.to_numpy()[:nf]] / sim.rho0
+        return np.mean(np.maximum(dt * rate, 0.0))
+
+    assert compression() > 5 * tol
+    iterations, _ = sim._df_solve(sim.v, dt, False)
+    assert iterations < sim.params.dfsph_max_iterations
+    assert compression() < 1.25 * tol
 
 
 def test_a_tank_at_rest_keeps_its_hydrostatic_pressure_and_holds_still():
