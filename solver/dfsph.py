@@ -53,6 +53,9 @@ PRESSURE_MEAN_S = 5e-3
 # the neighbour list's rows: twice the full lattice's neighbours within 2h = 2.6 dx (21 in 2D, 73 in 3D, h = 1.3 dx);
 # a particle with more (twice the lattice's density, or h_factor above 1.8) stops the run (_df_check_lists)
 MAX_NEIGHBOURS = {2: 48, 3: 160}
+# a solve runs as one serial task (_df_solve_serial) on the CPU where its fluid's pairs, n_fluid MAX_NEIGHBOURS / 2,
+# are at most this many; above, each of an iteration's loops runs in parallel (placeholder, to be measured)
+DF_SERIAL_MAX_PAIRS = 400_000
 # the slots of the drift's reductions (_df_drift): the pressure's share of the kick's work, the gravity mismatch
 DF_PROJECTION, DF_GRAVITY = 0, 1
 DF_N = 2
@@ -79,9 +82,15 @@ class DivergenceFree:
         WCSPH run allocates none and keeps its kernels' compiled forms (Taichi keys them on the fields)."""
         self.df_fields = None
         self.df_stats = np.zeros(DF_N, np.float64 if self.real == ti.f64 else np.float32)  # the drift's reductions
+        self.df_out = np.zeros(4, self.df_stats.dtype)  # a solve's iterations and error, the kinetic energies
+        backend.fast_kernels(self, "_df_factors", "_df_source", "_df_warm", "_df_apply", "_df_solve_serial",
+                             "_df_scale", "_df_kick", "_df_drift", "_df_carry", "_df_pressure", "_df_after_walls",
+                             "_df_kinetic")
         self.df_ready = False  # the K sums and the summation density belong to the current state
         self._df_wall_sums = False  # wall_sum holds the walls' own kernel sums (summation walls compute them)
         self.df_max_nb = MAX_NEIGHBOURS[self.dim]
+        # compile-time: a solve as one serial task (DF_SERIAL_MAX_PAIRS; never on a GPU)
+        self.df_serial = self.arch == "cpu" and self.nf * self.df_max_nb // 2 <= DF_SERIAL_MAX_PAIRS
         # compile-time: a full lattice's sum_f V^2 |grad W|^2 (the fluid's diagonal in the bulk): a particle's
         # Jacobi step takes at most the half of it, a half space's (_df_factors)
         self.df_sq_half = 0.5 * lattice_gradient_square(self.dim, float(self.scene.dx), self.h)
@@ -148,6 +157,7 @@ class DivergenceFree:
         V = ti.static(self.mass / self.rho0)
         support2, tiny2 = ti.static((K.SUPPORT * self.h) ** 2), ti.static(1e-12 * self.h * self.h)
         self.df_overflow[None] = 0
+        ti.loop_config(serialize=self.df_serial)
         for a in range(self.fgrid.n_active[None]):
             xa = self.x[a]
             self.df_nbn[a] = 0
@@ -175,6 +185,7 @@ class DivergenceFree:
             self.inv_rho[a] = 1.0 / rho
             self.p_r2[a] = 0.0
         self.df_n_wet[None] = 0
+        ti.loop_config(serialize=self.df_serial)
         for w in range(self.nf, self.n):
             self.p_r2[w] = 0.0
             xw = self.x[w]
@@ -224,69 +235,101 @@ class DivergenceFree:
             rate += (vi - vj).dot(self.df_g[i, k])
         return rate
 
-    @ti.kernel
-    def _df_source(self, vel: ti.template(), dt: float, density: float) -> float:
+    @ti.func
+    def _df_row(self, j):
+        """The particle of constraint j: the fluid's first (j < n_active), then the wet walls'."""
+        i = j
+        if j >= self.fgrid.n_active[None]:
+            i = self.df_wet[j - self.fgrid.n_active[None]]
+        return i
+
+    @ti.func
+    def _df_sources(self, vel: ti.template(), dt, density):
         """Each fluid and wet wall particle's source s_i and Jacobi increment (_df_increment): s_i is the
         predicted density error density (rho^_i - 1) + dt sum_j V (v_i - v_j) . grad_i W_ij (density > 0, the
         share of the position's error this step removes), or the divergence's density change
         dt sum_j V (v_i - v_j) . grad_i W_ij (density = 0). Returns the mean error over them."""
+        n = self.fgrid.n_active[None] + self.df_n_wet[None]
         total = 0.0
-        for a in range(self.fgrid.n_active[None]):
-            src = dt * self._df_rate(a, vel) + density * (self.df_rho[a] - 1.0)
-            total += self._df_increment(a, src, dt)
-        for k in range(self.df_n_wet[None]):
-            w = self.df_wet[k]
-            src = dt * self._df_rate(w, vel) + density * (self.df_rho[w] - 1.0)
-            total += self._df_increment(w, src, dt)
-        return total / ti.max(self.fgrid.n_active[None] + self.df_n_wet[None], 1)
-
-    @ti.kernel
-    def _df_warm(self, ksum: ti.template(), share: float):
-        """The warm start where _df_source found a compression: k_i = K_i = share K_i, the last step's sum;
-        elsewhere 0."""
-        for a in range(self.fgrid.n_active[None]):
-            self._df_warm_one(a, ksum, share)
-        for j in range(self.df_n_wet[None]):
-            self._df_warm_one(self.df_wet[j], ksum, share)
+        for j in range(n):
+            i = self._df_row(j)
+            total += self._df_increment(i, dt * self._df_rate(i, vel) + density * (self.df_rho[i] - 1.0), dt)
+        return total / ti.max(n, 1)
 
     @ti.func
-    def _df_warm_one(self, i, ksum: ti.template(), share):
-        k = 0.0
-        if self.df_k[i] > 0.0:
-            k = share * ksum[i]
-        ksum[i] = k
-        self.df_k[i] = k
+    def _df_warms(self, ksum: ti.template(), share):
+        """The warm start where _df_sources found a compression: k_i = K_i = share K_i, the last step's sum;
+        elsewhere 0."""
+        for j in range(self.fgrid.n_active[None] + self.df_n_wet[None]):
+            i = self._df_row(j)
+            k = 0.0
+            if self.df_k[i] > 0.0:
+                k = share * ksum[i]
+            ksum[i] = k
+            self.df_k[i] = k
+
+    @ti.func
+    def _df_applies(self, vel: ti.template(), dt, ksum: ti.template(), accumulate: ti.template()):
+        """v_a -= dt sum_j V (k_a + k_j) grad_a W_aj, the pressure acceleration -sum_b m_b (p_a/rho_a^2 +
+        p_b/rho_b^2) grad_a W_ab of 3.4 with k = rho0 p / rho^2: the constraint force -sum_i k_i grad_a rho^_i
+        of the densities rho^_i = 1 of the fluid and the wall particles, which does no work on a motion that
+        keeps them (the walls stand still: their constraints push the fluid only); accumulate: K_i += k_i."""
+        na = self.fgrid.n_active[None]
+        for j in range(na + self.df_n_wet[None]):
+            i = self._df_row(j)
+            ki = self.df_k[i]
+            if j < na:
+                dv = ti.Vector.zero(float, self.dim)
+                for k in range(self.df_nbn[i]):
+                    dv += (ki + self.df_k[self.df_nb[i, k]]) * self.df_g[i, k]
+                vel[i] -= dt * dv
+            if ti.static(accumulate):
+                ksum[i] += ki
 
     @ti.kernel
     def _df_scale(self, ksum: ti.template(), factor: float):
         """K_i *= factor, fluid and wet walls (the divergence's sum between its impulse and its pressure form)."""
-        for a in range(self.fgrid.n_active[None]):
-            ksum[a] *= factor
-        for j in range(self.df_n_wet[None]):
-            ksum[self.df_wet[j]] *= factor
+        ti.loop_config(serialize=self.serial_light)
+        for j in range(self.fgrid.n_active[None] + self.df_n_wet[None]):
+            ksum[self._df_row(j)] *= factor
 
     @ti.kernel
-    def _df_apply(self, vel: ti.template(), dt: float, ksum: ti.template(), accumulate: ti.i32):
-        """v_a -= dt sum_j V (k_a + k_j) grad_a W_aj, the pressure acceleration -sum_b m_b (p_a/rho_a^2 +
-        p_b/rho_b^2) grad_a W_ab of 3.4 with k = rho0 p / rho^2: the constraint force -sum_i k_i grad_a rho^_i
-        of the densities rho^_i = 1 of the fluid and the wall particles, which does no work on a motion that
-        keeps them (the walls stand still: their constraints push the fluid only); accumulate != 0: K_i += k_i."""
-        for a in range(self.fgrid.n_active[None]):
-            ka = self.df_k[a]
-            dv = ti.Vector.zero(float, self.dim)
-            for k in range(self.df_nbn[a]):
-                dv += (ka + self.df_k[self.df_nb[a, k]]) * self.df_g[a, k]
-            vel[a] -= dt * dv
-            if accumulate != 0:
-                ksum[a] += ka
-        if accumulate != 0:
-            for j in range(self.df_n_wet[None]):
-                w = self.df_wet[j]
-                ksum[w] += self.df_k[w]
+    def _df_source(self, vel: ti.template(), dt: float, density: float, out: ti.types.ndarray()):
+        """_df_sources in parallel; the mean error into out[1]."""
+        out[1] = self._df_sources(vel, dt, density)
+
+    @ti.kernel
+    def _df_warm(self, ksum: ti.template(), share: float):
+        """_df_warms in parallel."""
+        self._df_warms(ksum, share)
+
+    @ti.kernel
+    def _df_apply(self, vel: ti.template(), dt: float, ksum: ti.template(), accumulate: ti.template()):
+        """_df_applies in parallel."""
+        self._df_applies(vel, dt, ksum, accumulate)
+
+    @ti.kernel
+    def _df_solve_serial(self, vel: ti.template(), ksum: ti.template(), dt: float, density: float, share: float,
+                         tol: float, least: ti.i32, cap: ti.i32, out: ti.types.ndarray()):
+        """A whole solve (_df_solve) as one serial task: on the CPU below DF_SERIAL_MAX_PAIRS, where the thread
+        pool's start of each parallel loop costs more than the loop; out = (iterations, mean error)."""
+        it, err = 0, 0.0
+        ti.loop_config(serialize=True)
+        for _ in range(1):  # the loops below are nested in this one: a single serial task
+            self._df_sources(vel, dt, density)
+            self._df_warms(ksum, share)
+            self._df_applies(vel, dt, ksum, False)
+            err = self._df_sources(vel, dt, density)
+            while (err > tol or it < least) and it < cap:
+                self._df_applies(vel, dt, ksum, True)
+                err = self._df_sources(vel, dt, density)
+                it += 1
+        out[0], out[1] = it, err
 
     @ti.kernel
     def _df_kick(self, dt: float):
         """v* = v^n + dt a_np into v_n (the force pass's acc, without pressure); a lost particle keeps its state."""
+        ti.loop_config(serialize=self.serial_light)
         for i in range(self.nf):
             if i < self.fgrid.n_active[None]:
                 self.v_n[i] = self.v[i] + dt * self.acc[i]
@@ -303,6 +346,7 @@ class DivergenceFree:
         gvec = ti.Vector(self.body)
         self._reset_next_checks()
         self._reset_stats(KICK_POWERS + (P_WALL_IE, P_DELTA, P_XSPH))
+        ti.loop_config(serialize=self.df_serial)
         for a in range(self.fgrid.n_active[None]):
             va, va1 = self.v[a], self.v_n[a]
             a_tot = (va1 - va) / dt
@@ -328,6 +372,7 @@ class DivergenceFree:
     @ti.kernel
     def _df_carry(self, perm: ti.template()):
         """After the sort: K of the particle now at k is that of the *_n buffers' perm[k] (as _gather)."""
+        ti.loop_config(serialize=self.serial_light)
         for k in range(self.fgrid.n_active[None]):
             j = perm[k]
             self.df_kd[k], self.df_kv[k], self.df_pbar[k] = self.df_kd_n[j], self.df_kv_n[j], self.df_pbar_n[j]
@@ -337,23 +382,20 @@ class DivergenceFree:
         """The step's pressure rho0 rho^_i^2 (K_density + K_divergence), from k = rho0 p / rho^2 (3.10), into the
         read-outs' mean p_i += weight (that - p_i), weight = dt / (PRESSURE_MEAN_S + dt); fluid and wet walls. A
         step's own sum swings with where its solve stopped; its time mean is the load."""
-        for a in range(self.fgrid.n_active[None]):
-            self._df_pressure_one(a, weight)
-        for j in range(self.df_n_wet[None]):
-            self._df_pressure_one(self.df_wet[j], weight)
-
-    @ti.func
-    def _df_pressure_one(self, i, weight):
-        r = self.df_rho[i]
-        p_step = self.rho0 * r * r * (self.df_kd[i] + self.df_kv[i])
-        pbar = self.df_pbar[i] + weight * (p_step - self.df_pbar[i])
-        self.df_pbar[i] = pbar
-        self.p[i] = pbar
+        ti.loop_config(serialize=self.serial_light)
+        for j in range(self.fgrid.n_active[None] + self.df_n_wet[None]):
+            i = self._df_row(j)
+            r = self.df_rho[i]
+            p_step = self.rho0 * r * r * (self.df_kd[i] + self.df_kv[i])
+            pbar = self.df_pbar[i] + weight * (p_step - self.df_pbar[i])
+            self.df_pbar[i] = pbar
+            self.p[i] = pbar
 
     @ti.kernel
     def _df_from_pressure(self):
         """K_density = rho0 p / rho^2 of the current pressure, fluid and walls (a start after WCSPH steps or a load:
         the hydrostatic pressure of a fresh scene), K_divergence = 0."""
+        ti.loop_config(serialize=self.serial_light)
         for i in range(self.n):
             if i < self.fgrid.n_active[None] or i >= self.nf:
                 rho = self.rho[i]
@@ -364,6 +406,7 @@ class DivergenceFree:
     @ti.kernel
     def _df_end(self):
         """Back to WCSPH: rho = rho0 (p/B + 1)^(1/7) of DFSPH's pressure (eq. 16 inverted) and its pair factors."""
+        ti.loop_config(serialize=self.serial_light)
         for a in range(self.fgrid.n_active[None]):
             rho = eos.density(self.p[a], self.rho0, self.B)
             self.rho[a] = rho
@@ -373,19 +416,22 @@ class DivergenceFree:
     def _df_after_walls(self):
         """After the walls' pass: p / rho^2 = 0 for the wall particles (the force pass sums no pressure), and the
         wet walls' read-out pressure DFSPH's."""
+        ti.loop_config(serialize=self.serial_light)
         for w in range(self.nf, self.n):
             self.p_r2[w] = 0.0
+        ti.loop_config(serialize=self.serial_light)
         for j in range(self.df_n_wet[None]):
             w = self.df_wet[j]
             self.p[w] = self.df_pbar[w]
 
     @ti.kernel
-    def _df_kinetic(self, vel: ti.template()) -> float:
-        """sum_a m |v_a|^2 / 2 over the fluid."""
+    def _df_kinetic(self, vel: ti.template(), out: ti.types.ndarray(), slot: ti.i32):
+        """out[slot] = sum_a m |v_a|^2 / 2 over the fluid."""
         e = 0.0
+        ti.loop_config(serialize=self.serial_light)
         for a in range(self.fgrid.n_active[None]):
             e += 0.5 * self.mass * vel[a].norm_sqr()
-        return e
+        out[slot] = e
 
     # ------------------------------------------------------------ the solves and the step
     def _df_solve(self, vel, dt: float, density: bool, dt_cfl: float = 0.0) -> tuple:
@@ -397,17 +443,22 @@ class DivergenceFree:
         ksum = self.df_kd if density else self.df_kv
         tol = 0.01 * (p.dfsph_density_error if density else p.dfsph_divergence_error)
         flag = min(1.0, dt / dt_cfl) if density and dt_cfl > 0.0 else (1.0 if density else 0.0)
-        self._df_source(vel, dt, flag)
-        self._df_warm(ksum, WARM_DENSITY if density else WARM_DIVERGENCE)
-        self._df_apply(vel, dt, ksum, 0)
-        err = self._df_source(vel, dt, flag)
+        share = WARM_DENSITY if density else WARM_DIVERGENCE
+        least, cap = (MIN_ITERATIONS if density else 1), p.dfsph_max_iterations
+        out = self.df_out
+        if self.df_serial:
+            self._df_solve_serial(vel, ksum, dt, flag, share, tol, least, cap, out)
+            return int(out[0]), 100.0 * float(out[1])
+        self._df_source(vel, dt, flag, out)
+        self._df_warm(ksum, share)
+        self._df_apply(vel, dt, ksum, False)
+        self._df_source(vel, dt, flag, out)
         it = 0
-        least = MIN_ITERATIONS if density else 1
-        while (err > tol or it < least) and it < p.dfsph_max_iterations:
-            self._df_apply(vel, dt, ksum, 1)
-            err = self._df_source(vel, dt, flag)
+        while (out[1] > tol or it < least) and it < cap:
+            self._df_apply(vel, dt, ksum, True)
+            self._df_source(vel, dt, flag, out)
             it += 1
-        return it, 100.0 * err
+        return it, 100.0 * float(out[1])
 
     def _df_state(self) -> dict:
         """The checkpoint's DFSPH part (ParticleState.state): the pressure sums K in the state's order, so that a
@@ -505,12 +556,12 @@ class DivergenceFree:
         self._df_carry(self.fgrid.perm)
         self._timed("pressure", self._df_factors)  # rho^, alpha and the neighbour lists at r^{n+1}
         self._df_check_lists()
-        ke0 = self._df_kinetic(self.v)
+        self._df_kinetic(self.v, self.df_out, 2)
         # the divergence's sum is kept as an impulse, K_v dt: its warm start then gives the velocity change of
         # the last step, whatever the new dt (after a step shortened to land on an output, 10 times its own)
         self._df_scale(self.df_kv, 1.0 / dt)
         it_v, err_v = self._timed("pressure", self._df_solve, self.v, dt, False)  # the divergence solve
-        ke1 = self._df_kinetic(self.v)
+        self._df_kinetic(self.v, self.df_out, 3)
         self._df_pressure(dt / (PRESSURE_MEAN_S + dt))
         self._df_scale(self.df_kv, dt)
         # the walls' state (their ghost velocity) from the velocity the divergence solve left; no wall pressure. The
@@ -518,7 +569,7 @@ class DivergenceFree:
         disp = math.sqrt(max(float(self.stats[DISP2_MAX]), 0.0))
         self._timed("walls", self._walls, dt, False, disp, True)
         self._df_after_walls()
-        self.audit.book_dfsph(self.stats, kick, dt, float(df[DF_PROJECTION]) + (ke1 - ke0), float(df[DF_GRAVITY]),
+        self.audit.book_dfsph(self.stats, kick, dt, float(df[DF_PROJECTION]) + float(self.df_out[3] - self.df_out[2]), float(df[DF_GRAVITY]),
                               self._xsph_on(), self.wall_fn)
         self.solver_stats = {"iterations_density": it_d, "density_error": err_d, "iterations_divergence": it_v,
                              "divergence_error": err_v}
