@@ -82,7 +82,9 @@ class DivergenceFree:
         WCSPH run allocates none and keeps its kernels' compiled forms (Taichi keys them on the fields)."""
         self.df_fields = None
         self.df_stats = np.zeros(DF_N, np.float64 if self.real == ti.f64 else np.float32)  # the drift's reductions
-        self.df_out = np.zeros(4, self.df_stats.dtype)  # a solve's iterations and error, the kinetic energies
+        # a solve's iterations and error, or a kinetic energy: each kernel that returns values writes every slot
+        # read after it (on a GPU back-end Taichi copies a numpy argument back whole, but not in: lavapipe)
+        self.df_out = np.zeros(2, self.df_stats.dtype)
         backend.fast_kernels(self, "_df_factors", "_df_source", "_df_warm", "_df_apply", "_df_solve_serial",
                              "_df_scale", "_df_kick", "_df_drift", "_df_carry", "_df_pressure", "_df_after_walls",
                              "_df_kinetic")
@@ -345,6 +347,7 @@ class DivergenceFree:
         m = ti.static(self.mass)
         gvec = ti.Vector(self.body)
         self._reset_next_checks()
+        df[DF_PROJECTION], df[DF_GRAVITY] = 0.0, 0.0
         self._reset_stats(KICK_POWERS + (P_WALL_IE, P_DELTA, P_XSPH))
         ti.loop_config(serialize=self.df_serial)
         for a in range(self.fgrid.n_active[None]):
@@ -425,13 +428,13 @@ class DivergenceFree:
             self.p[w] = self.df_pbar[w]
 
     @ti.kernel
-    def _df_kinetic(self, vel: ti.template(), out: ti.types.ndarray(), slot: ti.i32):
-        """out[slot] = sum_a m |v_a|^2 / 2 over the fluid."""
+    def _df_kinetic(self, vel: ti.template(), out: ti.types.ndarray()):
+        """out[0] = sum_a m |v_a|^2 / 2 over the fluid."""
         e = 0.0
         ti.loop_config(serialize=self.serial_light)
         for a in range(self.fgrid.n_active[None]):
             e += 0.5 * self.mass * vel[a].norm_sqr()
-        out[slot] = e
+        out[0] = e
 
     # ------------------------------------------------------------ the solves and the step
     def _df_solve(self, vel, dt: float, density: bool, dt_cfl: float = 0.0) -> tuple:
@@ -548,7 +551,6 @@ class DivergenceFree:
         self._timed("update", self._df_kick, dt)  # v* = v^n + dt a_np
         it_d, err_d = self._timed("pressure", self._df_solve, self.v_n, dt, True, dt_cfl)  # the density solve
         df = self.df_stats
-        df[:] = 0.0
         self._timed("update", self._df_drift, dt, c.eps_xsph, c.eps_xsph != 0.0, self.stats, df)  # r^{n+1}, checks
         kick = self.audit.kick(self.stats, dt, False)  # the kick's works at v^n + dt a / 2
         self._check(dt)  # the new state's divergence checks; on failure step n is still in place
@@ -556,12 +558,13 @@ class DivergenceFree:
         self._df_carry(self.fgrid.perm)
         self._timed("pressure", self._df_factors)  # rho^, alpha and the neighbour lists at r^{n+1}
         self._df_check_lists()
-        self._df_kinetic(self.v, self.df_out, 2)
+        self._df_kinetic(self.v, self.df_out)
+        ke0 = float(self.df_out[0])
         # the divergence's sum is kept as an impulse, K_v dt: its warm start then gives the velocity change of
         # the last step, whatever the new dt (after a step shortened to land on an output, 10 times its own)
         self._df_scale(self.df_kv, 1.0 / dt)
         it_v, err_v = self._timed("pressure", self._df_solve, self.v, dt, False)  # the divergence solve
-        self._df_kinetic(self.v, self.df_out, 3)
+        self._df_kinetic(self.v, self.df_out)
         self._df_pressure(dt / (PRESSURE_MEAN_S + dt))
         self._df_scale(self.df_kv, dt)
         # the walls' state (their ghost velocity) from the velocity the divergence solve left; no wall pressure. The
@@ -569,7 +572,7 @@ class DivergenceFree:
         disp = math.sqrt(max(float(self.stats[DISP2_MAX]), 0.0))
         self._timed("walls", self._walls, dt, False, disp, True)
         self._df_after_walls()
-        self.audit.book_dfsph(self.stats, kick, dt, float(df[DF_PROJECTION]) + float(self.df_out[3] - self.df_out[2]), float(df[DF_GRAVITY]),
+        self.audit.book_dfsph(self.stats, kick, dt, float(df[DF_PROJECTION]) + (float(self.df_out[0]) - ke0), float(df[DF_GRAVITY]),
                               self._xsph_on(), self.wall_fn)
         self.solver_stats = {"iterations_density": it_d, "density_error": err_d, "iterations_divergence": it_v,
                              "divergence_error": err_v}

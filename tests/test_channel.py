@@ -240,11 +240,14 @@ def test_surface_elevation_ignores_droplets():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["open_channel_sub", "open_channel_super"])
-def test_preset_short_coarse_run(name):
-    """dx = H/5, 0.1 flow-through: stable, flowing downstream at about the target bulk velocity."""
+@pytest.mark.parametrize("pressure", ["wcsph", "dfsph"])
+def test_preset_short_coarse_run(name, pressure):
+    """dx = H/5, 0.1 flow-through, either pressure solver: stable, flowing downstream at about the target bulk
+    velocity, the density within 5 % of rho0 (DFSPH's, a kernel sum that the free surface's missing neighbours
+    lower, compressed by at most 1 %)."""
     cfg0 = config.resolve(name)
     H = cfg0["scene"]["depth"]
-    cfg = config.resolve(name, overrides=[(["scene", "dx"], H / 5)])
+    cfg = config.resolve(name, overrides=[(["scene", "dx"], H / 5), (["physics", "pressure"], pressure)])
     sc = config.build_scene(cfg)
     assert sc.n_fluid == 21 * 5 * 10
     sim = Simulation(sc, config.build_params(cfg))
@@ -264,7 +267,10 @@ def test_preset_short_coarse_run(name):
     assert 0.8 * U < v[:, 0].mean() < 1.2 * U  # downstream, the right order of magnitude
     assert abs(v[:, 1].mean()) < 0.05 * U and abs(v[:, 2].mean()) < 0.05 * U
     assert x_sum == pytest.approx(U * sim.t, rel=0.2)  # the fluid moved about U t downstream
-    assert np.abs(s.rho[f] / sc.rho0 - 1).max() < 0.05
+    if pressure == "wcsph":
+        assert np.abs(s.rho[f] / sc.rho0 - 1).max() < 0.05
+    else:
+        assert (s.rho[f] / sc.rho0 - 1).max() < 0.01
     eta = channel_stats.surface_elevation(s.x[f], sc.dx, sc.info["length"], sc.info["width"])
     assert abs(np.nanmean(eta) / sc.info["depth"] - 1) < 0.1
 

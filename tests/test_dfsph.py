@@ -167,3 +167,67 @@ def test_the_metrics_and_the_progress_line_show_the_solves():
     sim.params.pressure = "wcsph"
     assert solver_text(sim) == "" and sim.params.diffusion_label() == "no density diffusion"
     assert metrics.frame_metrics(sim.snapshot(), sc)["solver_iterations"] is None
+
+
+BACKEND_RUN = """
+import json, sys
+import numpy as np
+from solver import ConfigError, Params, Simulation, backend, scene
+try:
+    backend.init(sys.argv[1], "f32")
+except ConfigError:
+    sys.exit(77)  # no such back-end here
+sim = Simulation(scene.dam_break(dx=0.0146, walls="summation"), Params(method="present", pressure="dfsph"))
+sim.advance_to(0.2)
+s, e = sim.snapshot(), sim.energy()
+print(json.dumps({"steps": sim.step_count, "x": float(s.x[s.fluid, 0].mean()), "p": float(s.p[s.fluid].mean()),
+                  "closure": e["closure"] / e["total_0"]}))
+"""
+
+
+def _backend_run(arch: str) -> dict | None:
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+    r = subprocess.run([sys.executable, "-c", BACKEND_RUN, arch], cwd=Path(__file__).resolve().parents[1],
+                       capture_output=True, text=True, timeout=600)
+    if r.returncode == 77:
+        return None
+    assert r.returncode == 0, r.stderr[-2000:]
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.slow
+def test_the_gpu_back_end_agrees_with_the_cpu_run():
+    """The dam break (14.6 mm, present) to 0.2 s on Vulkan (Mesa's lavapipe where no GPU is; skipped without
+    Vulkan) and on the CPU: the same steps, the fluid's mean x within 0.1 % and its mean pressure within 1 %
+    (measured: 0.04 % and 0.2 %), and the energy budget closed on both (a kernel that wrote only some slots of a
+    numpy argument left the others with another launch's values there: the closure read -21 E0)."""
+    gpu = _backend_run("vulkan")
+    if gpu is None:
+        pytest.skip("no Vulkan back-end (apt-get install mesa-vulkan-drivers)")
+    cpu = _backend_run("cpu")
+    assert gpu["steps"] == cpu["steps"]
+    assert gpu["x"] == pytest.approx(cpu["x"], rel=1e-3)
+    assert gpu["p"] == pytest.approx(cpu["p"], rel=1e-2)
+    assert abs(gpu["closure"]) < 1e-4 and abs(cpu["closure"]) < 1e-4
+
+
+@pytest.mark.slow
+def test_a_3d_column_follows_the_2d_one():
+    """The column (14.6 mm, sph, dbc walls) in 3D, 4 particles across between walls, and in 2D: the front and
+    the height at 0.1 and 0.2 s within 5 % of the 2D run's (measured: the front 2.7 and 3.0 % ahead, the height
+    within 1.6 %), with nothing lost and the budget closed."""
+    marks = {}
+    for dim in (2, 3):
+        kw = {"dim": 3, "width_particles": 4} if dim == 3 else {}
+        sim = Simulation(scene.dam_break(dx=0.0146, walls="dbc", **kw), Params(method="sph", pressure="dfsph"))
+        for t in (0.1, 0.2):
+            sim.advance_to(t)
+            s = sim.snapshot()
+            marks[dim, t] = (s.x[s.fluid, 0].max(), s.x[s.fluid, 1].max())
+        e = sim.energy()
+        assert not sim.lost_particles() and abs(e["closure"]) < 1e-4 * e["total_0"]
+    for t in (0.1, 0.2):
+        assert marks[3, t] == pytest.approx(marks[2, t], rel=0.05)
