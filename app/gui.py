@@ -3,7 +3,8 @@
 The particles coloured by |v|, p, rho or nu_t with the tank walls and a colour
 scale (2D: a canvas; 3D: a scene with an orbit camera), a control panel, read-outs
 and keys. What the controls do lives in app/gui_state.py (GuiController), which
-is tested without a window; this module draws and turns input into its actions.
+is tested without a window, and the read-outs' text in app/gui_readouts.py; this
+module draws and turns input into its actions.
 
 Display buffers (positions normalised for the canvas, per-particle colours) belong
 to this module's ParticleView and are filled by one Taichi kernel per drawn frame
@@ -33,9 +34,11 @@ from solver.params import METHODS
 from solver.scene import FLUID
 
 from . import exits, guards
+from . import gui_script
 from . import gui_state as gs
 from .driver import view_box
 from .gui_draw import ColourBar, OrbitCamera, ParticleView, layout, tank_edges, tick_text
+from .gui_readouts import READOUT_LINES, readout_lines
 
 FIX_HINT = ("on Debian or Ubuntu install Mesa's Vulkan driver (sudo apt-get install mesa-vulkan-drivers), "
             "or run without a window: sph-app --headless --frames DIR")
@@ -87,38 +90,6 @@ def _quiet_stderr():
 def _no_window(reason: str, hint: str = FIX_HINT) -> int:
     sys.stderr.write(f"sph-app: error: cannot open the window: {reason}; {hint}\n")
     return exits.CONFIG  # no window can open: like bad input, nothing ran
-
-
-# ---------------------------------------------------------------- read-outs
-READOUT_LINES = 9  # the read-outs box: these lines, the stability line and a recording line (one more with probes)
-
-
-def readout_lines(st: dict, dim: int) -> list:
-    """The read-outs' text lines (without the stability line) from GuiController.status()."""
-    unit = "J/m" if dim == 2 else "J"  # 2D particles carry mass per metre of depth
-    e, de = st["energy"], st["energy_change"]
-    e0 = e - de
-    rel = f" ({100 * de / abs(e0):+.2g} %)" if e0 else ""
-    s, d, n = st["step_time"], st["draw_time"], st["steps_per_frame"]
-    if s is not None and d is not None:
-        split = (f"frame: {n} steps {1e3 * n * s:.1f} ms ({1e3 * s:.2f} ms each), "
-                 f"drawing {1e3 * d:.1f} ms")
-    else:
-        split = "frame: timing after the first frames"
-    return [f"t = {st['t']:.4f} s   step {st['step']}   dt = {st['dt']:.2e} s",
-            f"particles: {st['n_fluid']} fluid + {st['n'] - st['n_fluid']} wall = {st['n']}",
-            f"E = {e:.4g} {unit}   since t = 0: {de:+.3g} {unit}{rel}",
-            f"{st['steps_per_s']:.0f} steps/s   {st['sim_per_wall']:.3g} sim s per wall s   "
-            f"stepping {100 * st['step_share']:.0f} %",
-            f"display {st['fps']:.1f} fps   {n} steps/frame{' (auto)' if st['auto_steps'] else ''}",
-            split,
-            f"{st['method']}   C_S = {st['cs']:.3f}   viscosity x{st['visc_mult']:.3g}   {st['density_diffusion']}"] \
-        + ([probe_line(st["probes"])] if st.get("probes") else [])
-
-
-def probe_line(values) -> str:
-    """The probes' read-out: NAME = value unit for each probes.csv column (gui_state.probe_values)."""
-    return "probes: " + "   ".join(f"{c} = {v:.4g} {u}" for c, v, u in values)
 
 
 # ---------------------------------------------------------------- recording
@@ -177,7 +148,7 @@ class GuiApp:
         self.out_dir = Path(getattr(args, "gui_out", None) or ".")
         self.max_frames = getattr(args, "gui_frames", None)
         script = getattr(args, "_gui_script_items", None)
-        self.script = gs.ScriptPlayer(script) if script else None
+        self.script = gui_script.ScriptPlayer(script) if script else None
         self.recorder = None
         self.saved = []
         self.title = f"sph-app: {scene_obj.name} (pid {os.getpid()})"
@@ -544,8 +515,8 @@ def run_gui(cfg: dict, args) -> int:
             raise ConfigError("--gui-script", str(p), f"a UTF-8 text file of timed actions (byte {e.start} is not "
                               "UTF-8)") from None
         try:
-            args._gui_script_items = gs.parse_script(text, str(p))
-        except gs.ScriptError as e:
+            args._gui_script_items = gui_script.parse_script(text, str(p))
+        except gui_script.ScriptError as e:
             raise ConfigError("--gui-script", str(p), str(e)) from None
     if (os.cpu_count() or 1) <= 4:
         # Mesa's CPU Vulkan (lavapipe) would start a render thread per core, fighting the solver's

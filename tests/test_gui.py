@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from app import gui_script
 from app import gui_state as gs
 from solver import Params, Simulation, scene
 
@@ -294,18 +295,18 @@ def test_keys_field_and_requests(ctrl):
 
 
 def test_script_parsing_and_timing():
-    items = gs.parse_script("# comment\n5 cs 0.2\n1.5s method present\nt=0.01 key space\n\n90 quit\n")
+    items = gui_script.parse_script("# comment\n5 cs 0.2\n1.5s method present\nt=0.01 key space\n\n90 quit\n")
     assert items == [("frame", 5, "cs", 0.2), ("wall", 1.5, "method", "present"), ("sim", 0.01, "key", "space"),
                      ("frame", 90, "quit", None)]
-    p = gs.ScriptPlayer(items)
+    p = gui_script.ScriptPlayer(items)
     assert p.due(4, 9.0, 1.0) == []
     assert p.due(5, 0.0, 0.0) == [("cs", 0.2)]
     assert p.due(6, 1.6, 0.0) == [("method", "present")]
     assert p.due(7, 1.7, 0.02) == [("key", "space")]
     assert p.due(90, 2.0, 0.02) == [("quit", None)] and p.done
     for bad in ("5", "x cs 1", "5 fly", "5 key", "1 cs 1 2"):
-        with pytest.raises(gs.ScriptError):
-            gs.parse_script(bad)
+        with pytest.raises(gui_script.ScriptError):
+            gui_script.parse_script(bad)
 
 
 # ---------------------------------------------------------------- drawing helpers (no window)
