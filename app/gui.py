@@ -31,6 +31,7 @@ import taichi as ti
 from solver import DivergenceError
 from solver.errors import ConfigError
 from solver.params import METHODS
+from solver.schema import PRESSURE_SOLVERS
 from solver.scene import FLUID
 
 from . import exits, guards
@@ -51,9 +52,9 @@ VIDEO_FPS = 25
 IMGUI_INI = "imgui.ini"
 # the read-outs in every status record of --gui-log; besides them view_time (the solver's read-out and the
 # colour kernel), panel_time (canvas and panel calls) and show_time (rendering and presenting the frame)
-STATUS_KEYS = ("state", "dt", "method", "cs", "visc_mult", "delta_sph", "field", "steps_per_frame", "auto_steps",
-               "fps", "steps_per_s", "sim_per_wall", "step_share", "step_time", "draw_time", "energy",
-               "energy_change", "probes")
+STATUS_KEYS = ("state", "dt", "method", "pressure", "solver_iterations", "density_error", "cs", "visc_mult",
+               "delta_sph", "field", "steps_per_frame", "auto_steps", "fps", "steps_per_s", "sim_per_wall",
+               "step_share", "step_time", "draw_time", "energy", "energy_change", "probes")
 
 
 # ---------------------------------------------------------------- availability
@@ -316,6 +317,10 @@ class GuiApp:
                                                          else " (set here)"))
         if g.button("viscosity: the method's default") and not st["visc_default"]:
             actions.append(("visc_default", None))
+        for s in PRESSURE_SOLVERS:  # the key p toggles them
+            on = g.checkbox(f"pressure: {gs.PRESSURE_NAMES[s]}", s == st["pressure"])
+            if on and s != st["pressure"]:
+                actions.append(("pressure", s))
         g.text("Run", color=HEAD_RGB)
         if g.button("Resume (space)" if c.paused else "Pause (space)"):
             actions.append(("toggle_pause", None))
@@ -455,8 +460,8 @@ class GuiApp:
         st = ctrl.status()
         ctrl.log("quit", frames=ctrl.frames, wall_s=wall, mean_fps=mean_fps,
                  slowest_frame_s=float(ft.max()), **ctrl.model())
-        print(f"sph-app: window closed at t = {self.sim.t:.4g} s (step {self.sim.step_count}, {st['method']}); "
-              f"{ctrl.frames} frames, {mean_fps:.1f} fps on average", file=sys.stderr)
+        print(f"sph-app: window closed at t = {self.sim.t:.4g} s (step {self.sim.step_count}, {st['method']}, "
+              f"{st['pressure']}); {ctrl.frames} frames, {mean_fps:.1f} fps on average", file=sys.stderr)
         if self.keytap is not None:
             self.keytap.close()
         with contextlib.suppress(Exception):

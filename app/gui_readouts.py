@@ -1,11 +1,13 @@
 """The window's read-outs box: its text lines from GuiController.status() (app/gui_state.py)."""
 from __future__ import annotations
 
-READOUT_LINES = 9  # the read-outs box: these lines, the stability line and a recording line (one more with probes)
+READOUT_LINES = 10  # the read-outs box: these lines, the stability line and a recording line (one more with probes)
 
 
 def readout_lines(st: dict, dim: int) -> list:
-    """The read-outs' text lines (without the stability line) from GuiController.status()."""
+    """The read-outs' text lines (without the stability line) from GuiController.status(): under DFSPH the
+    pressure solver's line has the last step's density-solve iterations and density error (app.progress.solver_text,
+    as the progress line)."""
     unit = "J/m" if dim == 2 else "J"  # 2D particles carry mass per metre of depth
     e, de = st["energy"], st["energy_change"]
     e0 = e - de
@@ -23,7 +25,8 @@ def readout_lines(st: dict, dim: int) -> list:
             f"stepping {100 * st['step_share']:.0f} %",
             f"display {st['fps']:.1f} fps   {n} steps/frame{' (auto)' if st['auto_steps'] else ''}",
             split,
-            f"{st['method']}   C_S = {st['cs']:.3f}   viscosity x{st['visc_mult']:.3g}   {st['density_diffusion']}"] \
+            f"{st['method']}   C_S = {st['cs']:.3f}   viscosity x{st['visc_mult']:.3g}   {st['density_diffusion']}",
+            f"pressure solver: {st['solver_text'] or st['pressure']}"] \
         + ([probe_line(st["probes"])] if st.get("probes") else [])
 
 

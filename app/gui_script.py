@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 from solver.params import METHODS
+from solver.schema import PRESSURE_SOLVERS
 
 from .gui_state import CS_RANGE, FIELDS, SPF_RANGE, VISC_RANGE, GuiController, on_off
 
@@ -64,6 +65,8 @@ def _value_error(action: str, value):
     if action == "method":
         ok = value in METHODS or (isinstance(value, int) and 1 <= value <= len(METHODS))
         return None if ok else f"a method: {', '.join(METHODS)} or 1 .. {len(METHODS)}"
+    if action == "pressure":
+        return None if value in PRESSURE_SOLVERS else f"a pressure solver: one of {', '.join(PRESSURE_SOLVERS)}"
     if action == "cs":
         return None if _number(value) else f"a Smagorinsky constant, a number (set within {CS_RANGE[0]:g} .. " \
                                             f"{CS_RANGE[1]:g})"

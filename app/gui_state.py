@@ -1,11 +1,12 @@
 """What the interactive window's controls do, without a window.
 
 GuiController owns the running Simulation and everything the panel, the keys and
-the --gui-script file can change: method, C_S, viscosity multiplier, pause, single
-step, reset to t = 0, steps per frame (fixed, or chosen by choose_steps() to give
-stepping at least MIN_STEP_SHARE of the wall time at MIN_FPS or more), the colour
-field and its range; and the read-outs (rates, the step / draw split of a frame, the
-total energy). app/gui.py draws it and feeds it input, app/gui_script.py reads the
+the --gui-script file can change: method, pressure solver (WCSPH or DFSPH), C_S,
+viscosity multiplier, pause, single step, reset to t = 0, steps per frame (fixed,
+or chosen by choose_steps() to give stepping at least MIN_STEP_SHARE of the wall
+time at MIN_FPS or more), the colour field and its range; and the read-outs (rates,
+the step / draw split of a frame, the total energy, DFSPH's iterations and density
+error). app/gui.py draws it and feeds it input, app/gui_script.py reads the
 --gui-script file for it; tests/test_gui.py drives it directly.
 
 Parameter changes go into sim.params and act at the next step; nothing here
@@ -22,6 +23,9 @@ import time
 
 from solver import DivergenceError
 from solver.params import METHODS
+from solver.schema import PRESSURE_SOLVERS
+
+from .progress import solver_text
 
 # the automatic steps per frame (choose_steps): stepping gets at least MIN_STEP_SHARE of the wall time and the
 # display at least MIN_FPS; within those bounds it aims at STEP_SHARE_AIM, and draws no faster than MAX_FPS_AIM
@@ -40,6 +44,7 @@ FIELDS = ("speed", "pressure", "density", "nu_t")
 FIELD_LABELS = {"speed": "|v| [m/s]", "pressure": "p [Pa]", "density": "rho [kg/m^3]", "nu_t": "nu_t [m^2/s]"}
 FIELD_NAMES = {"speed": "velocity magnitude", "pressure": "pressure", "density": "density",
                "nu_t": "eddy viscosity nu_t"}
+PRESSURE_NAMES = {"wcsph": "WCSPH (equation of state)", "dfsph": "DFSPH (divergence-free)"}  # PRESSURE_SOLVERS
 
 
 def default_ranges(scene, vmax: float = 3.0) -> dict:
@@ -109,7 +114,7 @@ class GuiController:
 
     def model(self) -> dict:
         p = self.sim.params
-        return {"method": p.method, "cs": float(p.cs), "visc_mult": p.effective_visc_mult,
+        return {"method": p.method, "pressure": p.pressure, "cs": float(p.cs), "visc_mult": p.effective_visc_mult,
                 "visc_default": p.visc_mult is None, "delta_sph": p.effective_delta_sph}
 
     # ------------------------------------------------------------ model controls
@@ -144,6 +149,20 @@ class GuiController:
                  visc_mult=self.sim.params.effective_visc_mult)
         if self.restart_on_method:
             self.reset()
+
+    def set_pressure(self, solver: str) -> None:
+        """'wcsph' | 'dfsph': the Simulation switches at the next step, from the current state."""
+        if solver not in PRESSURE_SOLVERS:
+            raise ValueError(f"pressure {solver!r}: one of {', '.join(PRESSURE_SOLVERS)}")
+        if solver == self.sim.params.pressure:
+            return
+        self.sim.params.pressure = solver
+        self.log("pressure", value=solver)
+
+    def toggle_pressure(self) -> None:
+        """The other pressure solver (the key p)."""
+        now = PRESSURE_SOLVERS.index(self.sim.params.pressure)
+        self.set_pressure(PRESSURE_SOLVERS[(now + 1) % len(PRESSURE_SOLVERS)])
 
     def set_restart_on_method(self, on: bool) -> None:
         on = bool(on)
@@ -180,7 +199,8 @@ class GuiController:
         return n
 
     def reset(self) -> None:
-        """Back to t = 0 with the current model; a pause caused by divergence or t_end ends."""
+        """Back to t = 0 with the current model (the pressure solver too); a pause caused by divergence or t_end
+        ends."""
         self.sim.load_state(self.initial)
         was = self.diverged
         self.diverged = None
@@ -236,8 +256,9 @@ class GuiController:
         return out
 
     # ------------------------------------------------------------ one action by name
-    ACTIONS = ("pause", "resume", "toggle_pause", "step", "reset", "method", "cs", "visc", "visc_default",
-               "steps_per_frame", "field", "auto_range", "restart_on_method", "save", "record", "quit")
+    ACTIONS = ("pause", "resume", "toggle_pause", "step", "reset", "method", "pressure", "toggle_pressure", "cs",
+               "visc", "visc_default", "steps_per_frame", "field", "auto_range", "restart_on_method", "save", "record",
+               "quit")
 
     def apply(self, action: str, value=None) -> None:
         """The panel, the keys and --gui-script all end up here."""
@@ -253,6 +274,10 @@ class GuiController:
             self.reset()
         elif action == "method":
             self.set_method(value)
+        elif action == "pressure":
+            self.set_pressure(value)
+        elif action == "toggle_pressure":
+            self.toggle_pressure()
         elif action == "cs":
             self.set_cs(float(value))
         elif action == "visc":
@@ -382,6 +407,8 @@ class GuiController:
         sim = self.sim
         energy, d_energy = self.energy()
         state = "diverged" if self.diverged else ("paused" if self.paused else "running")
+        df = sim.params.pressure == "dfsph"
+        solves = sim.solver_stats if df else {}  # DFSPH's last step
         return {"t": sim.t, "step": sim.step_count, "dt": sim.dt, "n": sim.n, "n_fluid": sim.n_fluid,
                 "steps_per_frame": self.steps_per_frame, "auto_steps": self.auto_steps, "state": state,
                 "pause_reason": self.pause_reason, "diverged": self.diverged, "field": self.field,
@@ -389,6 +416,8 @@ class GuiController:
                 "step_time": self._step_time, "draw_time": self._other_time,
                 "steps_time": None if self._step_time is None else self._step_time * self.steps_per_frame,
                 "energy": energy, "energy_change": d_energy, "density_diffusion": sim.params.diffusion_label(),
+                "solver_iterations": solves.get("iterations_density"), "density_error": solves.get("density_error"),
+                "solver_text": solver_text(sim).strip() if df else "",
                 "probes": self.probe_values(), **self.model(), **self.rates()}
 
     def probe_values(self) -> list:
@@ -406,9 +435,9 @@ def probe_units(specs, dim: int) -> list:
 
 # ---------------------------------------------------------------- keys
 KEY_ACTIONS = {" ": ("toggle_pause", None), "r": ("reset", None), "s": ("save", None),
-               "1": ("method", 1), "2": ("method", 2), "3": ("method", 3),
+               "1": ("method", 1), "2": ("method", 2), "3": ("method", 3), "p": ("toggle_pressure", None),
                "q": ("quit", None), "Escape": ("quit", None)}
-HELP_LINE = "keys: space pause/resume | r reset | s save PNG | 1/2/3 sph/xsph/present | q or Esc quit"
+HELP_LINE = "keys: space pause/resume | r reset | s save PNG | 1/2/3 sph/xsph/present | p wcsph/dfsph | q or Esc quit"
 
 
 def key_action(key: str):

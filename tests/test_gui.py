@@ -34,6 +34,7 @@ def ctrl(sim):
     yield c
     sim.params.cs, sim.params.visc_mult, sim.params.dt_fixed = 0.1, None, None
     sim.set_method("sph")
+    c.set_pressure("wcsph")
     c.reset()
 
 
@@ -149,6 +150,46 @@ def test_divergence_turns_the_status_red_and_reset_recovers(ctrl, sim):
     ctrl.apply("reset")
     assert ctrl.status()["state"] == "running" and ctrl.diverged is None and sim.t == 0.0
     assert ctrl.run_frame() == 50
+
+
+def test_the_pressure_solver_switches_the_running_simulation_at_the_next_step(ctrl, sim):
+    """WCSPH -> DFSPH from the current state: DFSPH's solves run (iterations > 0), its dt follows the flow
+    speed (several times WCSPH's acoustic one), and the status and the read-outs name the solver and its solve."""
+    from app import gui
+    ctrl.run_frame()
+    dt_wcsph, t1, s1 = sim.dt, sim.t, sim.step_count
+    st = ctrl.status()
+    assert st["pressure"] == "wcsph" and st["solver_iterations"] is None and st["density_error"] is None
+    assert "pressure solver: wcsph" in gui.readout_lines(st, dim=2)
+    ctrl.apply("pressure", "dfsph")
+    assert sim.params.pressure == "dfsph" and (sim.t, sim.step_count) == (t1, s1)  # acts at the next step
+    assert [e["value"] for e in ctrl.events if e["event"] == "pressure"] == ["dfsph"]
+    ctrl.run_frame()
+    stats = sim.solver_stats
+    assert stats["iterations_density"] > 0 and 0 <= stats["density_error"] <= sim.params.dfsph_density_error
+    assert sim.dt > 5 * dt_wcsph and sim.step_count == s1 + 3
+    st = ctrl.status()
+    assert (st["pressure"], st["solver_iterations"], st["density_error"]) == \
+        ("dfsph", stats["iterations_density"], stats["density_error"])
+    text = "\n".join(gui.readout_lines(st, dim=2))
+    assert f"pressure solver: dfsph {stats['iterations_density']} it, {stats['density_error']:.3f} %" in text
+    assert "DFSPH, div v = 0" in text
+    ctrl.apply(*gs.key_action("p"))  # p toggles back
+    assert sim.params.pressure == "wcsph"
+    ctrl.run_frame()
+    assert sim.dt < 2 * dt_wcsph and ctrl.status()["solver_iterations"] is None
+
+
+def test_a_bad_pressure_solver_is_refused_and_changes_nothing(ctrl, sim):
+    with pytest.raises(ValueError, match=r"^pressure 'iisph': one of wcsph, dfsph$"):
+        ctrl.apply("pressure", "iisph")
+    with pytest.raises(ValueError, match="one of wcsph, dfsph"):
+        ctrl.apply("pressure", None)
+    assert sim.params.pressure == "wcsph" and not [e for e in ctrl.events if e["event"] == "pressure"]
+    with pytest.raises(gui_script.ScriptError, match="pressure takes a pressure solver: one of wcsph, dfsph"):
+        gui_script.parse_script("5 pressure iisph\n")
+    with pytest.raises(gui_script.ScriptError, match="pressure takes"):
+        gui_script.parse_script("5 pressure\n")
 
 
 class _Clock:
@@ -304,6 +345,8 @@ def test_script_parsing_and_timing():
     assert p.due(6, 1.6, 0.0) == [("method", "present")]
     assert p.due(7, 1.7, 0.02) == [("key", "space")]
     assert p.due(90, 2.0, 0.02) == [("quit", None)] and p.done
+    assert gui_script.parse_script("40 pressure dfsph\n2s toggle_pressure\n") == \
+        [("frame", 40, "pressure", "dfsph"), ("wall", 2.0, "toggle_pressure", None)]
     for bad in ("5", "x cs 1", "5 fly", "5 key", "1 cs 1 2"):
         with pytest.raises(gui_script.ScriptError):
             gui_script.parse_script(bad)
@@ -423,7 +466,8 @@ def _image_checks(path: Path):
 @pytest.mark.skipif(not LAVAPIPE, reason="no Mesa lavapipe Vulkan driver (apt-get install mesa-vulkan-drivers)")
 def test_offscreen_window_with_a_script(tmp_path):
     script = tmp_path / "s.txt"
-    script.write_text("3 cs 0.2\n4 method xsph\n5 field pressure\n8 record\n12 record\n12 save\n14 quit\n")
+    script.write_text("3 cs 0.2\n4 method xsph\n5 field pressure\n6 pressure dfsph\n8 record\n12 record\n12 save\n"
+                      "14 quit\n")
     log = tmp_path / "log.jsonl"
     r = _cli([*COARSE, "--gui-offscreen", "--gui-script", str(script), "--gui-log", str(log),
               "--gui-out", str(tmp_path / "out"), "--steps-per-frame", "4"], cwd=tmp_path)
@@ -432,6 +476,9 @@ def test_offscreen_window_with_a_script(tmp_path):
     quit_ = ev[-1]
     assert quit_["event"] == "quit" and quit_["method"] == "xsph" and quit_["cs"] == 0.2
     assert quit_["step"] == 15 * 4  # frames 0 to 14, 4 steps each
+    # DFSPH from frame 6: its dt (about 2 ms here) is over 10 x WCSPH's; 60 WCSPH steps would end near 6 ms
+    assert quit_["pressure"] == "dfsph" and quit_["t"] > 0.03
+    assert [e["value"] for e in ev if e["event"] == "pressure"] == ["dfsph"]
     saved = [e for e in ev if e["event"] == "saved"]
     assert len(saved) == 1 and Path(saved[0]["path"]).exists()
     _image_checks(Path(saved[0]["path"]))
