@@ -64,6 +64,12 @@ def total_energy(sim) -> float:
     return float(sim.energy()["total"])
 
 
+def state_solver(sim) -> str:
+    """The pressure solver the Simulation's current state belongs to: the last step's, which differs from
+    sim.params.pressure between a change and the next step (Simulation._switch_pressure, called from step)."""
+    return getattr(sim, "_pressure_last", sim.params.pressure)
+
+
 class GuiController:
     """The model of the window: a Simulation plus the state of every control."""
 
@@ -77,9 +83,13 @@ class GuiController:
         self.probes = probes
         self.probe_units = probe_units(probes.specs, sim.dim) if probes is not None else []
         self.initial = sim.state()  # t = 0, for reset
+        self.initial_solver = state_solver(sim)  # the pressure solver that state belongs to
         self.clock = clock
         self._energy_fn = energy
         self.energy0 = energy(sim)    # E at t = 0
+        # the Simulation's reference energy then: a change of pressure solver moves it by the internal energy that
+        # WCSPH stores and DFSPH does not, and the read-out's reference moves with it (energy())
+        self._sim_energy0 = getattr(sim, "energy0", None)
         self._energy = (self.energy0, clock())  # (E, when computed)
         self._log_sink = log
         self.paused = False
@@ -202,6 +212,10 @@ class GuiController:
         """Back to t = 0 with the current model (the pressure solver too); a pause caused by divergence or t_end
         ends."""
         self.sim.load_state(self.initial)
+        if hasattr(self.sim, "_pressure_last"):
+            # the t = 0 state is the initial solver's (its reference energy too): under the other one the next step
+            # converts it as a live change does
+            self.sim._pressure_last = self.initial_solver
         was = self.diverged
         self.diverged = None
         self._t_end_done = False
@@ -395,13 +409,18 @@ class GuiController:
         return out
 
     def energy(self) -> tuple:
-        """(E, E - E(t = 0)) [J; J/m in 2D], recomputed at most every ENERGY_EVERY_S."""
+        """(E, E - E(t = 0)) [J; J/m in 2D], recomputed at most every ENERGY_EVERY_S. E(t = 0) is the solver's
+        in use: after a change of pressure solver, the reference moves as the Simulation's does."""
+        sim = self.sim
         e, when = self._energy
         now = self.clock()
-        if now - when >= ENERGY_EVERY_S:
-            e = self._energy_fn(self.sim)
+        # between a change of pressure solver and the next step, E would already be the new solver's and its
+        # reference still the old one's: the last E stands
+        if now - when >= ENERGY_EVERY_S and sim.params.pressure == state_solver(sim):
+            e = self._energy_fn(sim)
             self._energy = (e, now)
-        return e, e - self.energy0
+        shift = 0.0 if self._sim_energy0 is None else float(sim.energy0) - self._sim_energy0
+        return e, e - self.energy0 - shift
 
     def status(self) -> dict:
         sim = self.sim

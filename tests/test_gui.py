@@ -152,12 +152,15 @@ def test_divergence_turns_the_status_red_and_reset_recovers(ctrl, sim):
     assert ctrl.run_frame() == 50
 
 
-def test_the_pressure_solver_switches_the_running_simulation_at_the_next_step(ctrl, sim):
+def test_the_pressure_solver_switches_the_running_simulation_at_the_next_step(ctrl, sim, monkeypatch):
     """WCSPH -> DFSPH from the current state: DFSPH's solves run (iterations > 0), its dt follows the flow
-    speed (several times WCSPH's acoustic one), and the status and the read-outs name the solver and its solve."""
+    speed (several times WCSPH's acoustic one), the status and the read-outs name the solver and its solve, and
+    the energy read-out's reference moves with the Simulation's (the internal energy that WCSPH stores and DFSPH
+    does not is no loss)."""
     from app import gui
     ctrl.run_frame()
     dt_wcsph, t1, s1 = sim.dt, sim.t, sim.step_count
+    internal = sim.energy()["internal"]
     st = ctrl.status()
     assert st["pressure"] == "wcsph" and st["solver_iterations"] is None and st["density_error"] is None
     assert "pressure solver: wcsph" in gui.readout_lines(st, dim=2)
@@ -168,9 +171,13 @@ def test_the_pressure_solver_switches_the_running_simulation_at_the_next_step(ct
     stats = sim.solver_stats
     assert stats["iterations_density"] > 0 and 0 <= stats["density_error"] <= sim.params.dfsph_density_error
     assert sim.dt > 5 * dt_wcsph and sim.step_count == s1 + 3
+    monkeypatch.setattr(gs, "ENERGY_EVERY_S", 0.0)  # the energy read-out recomputed now
     st = ctrl.status()
     assert (st["pressure"], st["solver_iterations"], st["density_error"]) == \
         ("dfsph", stats["iterations_density"], stats["density_error"])
+    e = sim.energy()  # DFSPH's budget, its reference moved by WCSPH's internal energy at the switch
+    assert st["energy_change"] == pytest.approx(e["total"] - e["total_0"], rel=1e-9, abs=1e-12)
+    assert internal > 0 and abs(st["energy_change"]) < 0.5 * internal
     text = "\n".join(gui.readout_lines(st, dim=2))
     assert f"pressure solver: dfsph {stats['iterations_density']} it, {stats['density_error']:.3f} %" in text
     assert "DFSPH, div v = 0" in text
@@ -190,6 +197,22 @@ def test_a_bad_pressure_solver_is_refused_and_changes_nothing(ctrl, sim):
         gui_script.parse_script("5 pressure iisph\n")
     with pytest.raises(gui_script.ScriptError, match="pressure takes"):
         gui_script.parse_script("5 pressure\n")
+
+
+def test_reset_keeps_the_pressure_solver_and_starts_it_from_t0(ctrl, sim):
+    """After a reset under DFSPH the run is the one DFSPH starts at t = 0: the energy audit closes, as it does
+    where the run was DFSPH from the start (the t = 0 state is WCSPH's, internal energy included)."""
+    ctrl.run_frame()
+    ctrl.apply("pressure", "dfsph")
+    ctrl.run_frame()
+    ctrl.apply("reset")
+    assert sim.params.pressure == "dfsph" and sim.t == 0.0 and sim.step_count == 0
+    assert ctrl.energy() == (ctrl.energy0, 0.0)
+    ctrl.run_frame()
+    e = sim.energy()
+    assert sim.solver_stats["iterations_density"] > 0 and sim.dt > 1e-3
+    assert abs(e["closure"]) < 1e-5 * abs(e["total"])  # without the conversion: WCSPH's internal energy, 2e-3
+    assert ctrl.status()["pressure"] == "dfsph"
 
 
 class _Clock:
