@@ -1,6 +1,7 @@
 """The interactive window's measured rates, against the headless run of the same preset.
 
     python -m app.gui_bench --out docs/results/gui.json [--preset dambreak] [--threads 1 2] [--seconds 20]
+                            [--set physics.pressure=dfsph ...]
 
 For each thread count, back to back: the window (sph-app --preset P, under xvfb-run where there is no
 display, or --gui-offscreen with --offscreen) runs for --seconds wall seconds with automatic steps per
@@ -9,7 +10,8 @@ the window reached (sph-app --headless). The window's rates are taken over its s
 --warmup seconds (kernel compilation excluded); the headless rates over its stepping time less the first
 step's compilation. Writes one JSON file: per thread count the window's steps/s, simulated s per wall s,
 fps, stepping share, step and drawing time per frame (and the drawing's parts), the headless rates, and the
-window's share of them; with the particle count, CPU model and versions.
+window's share of them; with the particle count, CPU model and versions. --set KEY.SUB=VALUE applies to both
+runs (e.g. physics.pressure=dfsph: the incompressible solver).
 
 A benchmark: the figures depend on the machine and its load, and nothing here asserts them.
 """
@@ -68,11 +70,16 @@ def window_rates(records: list, warmup: float) -> dict:
     return out
 
 
-def run_window(preset: str, threads: int, seconds: float, warmup: float, work: Path, mode: str) -> dict:
+def _set_args(sets) -> list:
+    return [a for s in sets for a in ("--set", s)]
+
+
+def run_window(preset: str, threads: int, seconds: float, warmup: float, work: Path, mode: str,
+               sets=()) -> dict:
     log, script = work / "gui.jsonl", work / "gui_script.txt"
     script.write_text(f"{seconds:g}s quit\n")
     args = ["--preset", preset, "--threads", str(threads), "--gui-log", str(log), "--gui-script", str(script),
-            "--gui-out", str(work)]
+            "--gui-out", str(work), *_set_args(sets)]
     wrap = None
     if mode == "offscreen":
         args.append("--gui-offscreen")
@@ -85,10 +92,10 @@ def run_window(preset: str, threads: int, seconds: float, warmup: float, work: P
     return window_rates(records, warmup)
 
 
-def run_headless(preset: str, threads: int, t_end: float, work: Path) -> dict:
+def run_headless(preset: str, threads: int, t_end: float, work: Path, sets=()) -> dict:
     out = work / "headless"
     r = _cli(["--preset", preset, "--threads", str(threads), "--headless", "--frames", str(out), "--t-end",
-              f"{t_end:g}", "--quiet", "--overwrite"], cwd=work)
+              f"{t_end:g}", "--quiet", "--overwrite", *_set_args(sets)], cwd=work)
     if r.returncode != 0:
         raise RuntimeError(f"the headless run exited {r.returncode}: {r.stderr.strip()[-2000:]}")
     d = json.loads((out / "run.json").read_text())
@@ -112,22 +119,22 @@ def display_mode(offscreen: bool) -> str:
 
 
 def bench(preset: str, threads: list, seconds: float, warmup: float, offscreen: bool = False,
-          headless: bool = True) -> dict:
+          headless: bool = True, sets=()) -> dict:
     from .provenance import commit, cpu_model, versions
     mode = display_mode(offscreen)
     runs = []
     for n in threads:
         with tempfile.TemporaryDirectory(prefix="sph_gui_bench_") as tmp:
             work = Path(tmp)
-            row = {"threads": n, "window": run_window(preset, n, seconds, warmup, work, mode)}
+            row = {"threads": n, "window": run_window(preset, n, seconds, warmup, work, mode, sets=sets)}
             if headless:
                 t_end = math.ceil(row["window"]["t_to"] * 100) / 100  # the same stretch of the flow
-                h = row["headless"] = run_headless(preset, n, max(t_end, 0.01), work)
+                h = row["headless"] = run_headless(preset, n, max(t_end, 0.01), work, sets=sets)
                 w = row["window"]
                 row["window_over_headless"] = {"sim_s_per_wall_s": w["sim_s_per_wall_s"] / h["sim_s_per_wall_s"],
                                                "steps_per_s": w["steps_per_s"] / h["steps_per_s"]}
         runs.append(row)
-    return {"benchmark": "gui", "preset": preset, "display": mode,
+    return {"benchmark": "gui", "preset": preset, "set": list(sets), "display": mode,
             "lavapipe_threads": os.environ.get("LP_NUM_THREADS", "1 where <= 4 cores (app/gui.py)"),
             "cpu_model": cpu_model(), "cpu_count": os.cpu_count(), "platform": platform.platform(),
             "commit": commit(), "seconds": seconds, "warmup_s": warmup, "versions": versions(),
@@ -151,20 +158,23 @@ def _main(argv) -> int:
     p.add_argument("--warmup", type=float, default=4.0, help="wall seconds of the window's log left out")
     p.add_argument("--offscreen", action="store_true", help="render offscreen (no display, no Xvfb)")
     p.add_argument("--no-headless", action="store_true", help="the window only")
+    p.add_argument("--set", action="append", default=[], metavar="KEY.SUB=VALUE",
+                   help="override a config key in both runs, e.g. --set physics.pressure=dfsph (repeatable)")
     a = p.parse_args(argv)
     if a.seconds <= a.warmup + 2:
         p.error("--seconds must exceed --warmup by more than 2 s")
     try:
-        res = bench(a.preset, a.threads, a.seconds, a.warmup, a.offscreen, not a.no_headless)
+        res = bench(a.preset, a.threads, a.seconds, a.warmup, a.offscreen, not a.no_headless, a.set)
     except (RuntimeError, subprocess.TimeoutExpired) as e:
         print(f"sph-app bench gui: error: {e}", file=sys.stderr)
         return 3
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out, json_text(res, indent=2))
+    sets = "".join(f" --set {s}" for s in res["set"])
     for r in res["runs"]:
         w, h = r["window"], r.get("headless")
-        line = (f"gui_bench: {r['threads']} thread(s): window {w['steps_per_s']:.0f} steps/s, "
+        line = (f"gui_bench: {r['threads']} thread(s){sets}: window {w['steps_per_s']:.0f} steps/s, "
                 f"{w['sim_s_per_wall_s']:.4f} sim s per wall s, {w['median_fps']:.1f} fps, "
                 f"{100 * w['median_step_share_of_frame']:.0f} % of a frame stepping")
         if h is not None:

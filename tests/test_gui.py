@@ -632,12 +632,16 @@ def test_gui_bench_takes_rates_after_the_warm_up_and_compares_them_with_the_head
     with pytest.raises(RuntimeError, match="too short"):
         gui_bench.window_rates(recs, warmup=9.5)
     monkeypatch.setattr(gui_bench, "display_mode", lambda offscreen: "offscreen")
-    monkeypatch.setattr(gui_bench, "run_window", lambda *a: dict(w))
-    ends = []
-    monkeypatch.setattr(gui_bench, "run_headless", lambda preset, n, t_end, work: ends.append(t_end) or
+    ends, seen = [], []  # the headless runs' end times; the --set values each run got
+    monkeypatch.setattr(gui_bench, "run_window", lambda *a, sets=(): seen.append(("window", *sets)) or dict(w))
+    monkeypatch.setattr(gui_bench, "run_headless", lambda preset, n, t_end, work, sets=():
+                        seen.append(("headless", *sets)) or ends.append(t_end) or
                         {"steps_per_s": 200.0, "sim_s_per_wall_s": 2e-2})
-    res = gui_bench.bench("dambreak", [1, 2], 20.0, 4.0)
+    res = gui_bench.bench("dambreak", [1, 2], 20.0, 4.0, sets=["physics.pressure=dfsph"])
     assert ends == [0.1, 0.1]  # to the simulated time the window reached
+    assert seen == [(run, "physics.pressure=dfsph") for run in ("window", "headless") * 2]  # both runs
+    assert res["set"] == ["physics.pressure=dfsph"]
+    assert gui_bench._set_args(["a.b=1", "c.d=2"]) == ["--set", "a.b=1", "--set", "c.d=2"]
     assert [r["threads"] for r in res["runs"]] == [1, 2]
     assert res["runs"][0]["window_over_headless"] == {"sim_s_per_wall_s": pytest.approx(0.5),
                                                       "steps_per_s": pytest.approx(0.5)}
