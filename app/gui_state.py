@@ -1,12 +1,13 @@
 """What the interactive window's controls do, without a window.
 
 GuiController owns the running Simulation and everything the panel, the keys and
-the --gui-script file can change: method, C_S, viscosity multiplier, pause, single
-step, reset to t = 0, steps per frame (fixed, or chosen by choose_steps() to give
-stepping at least MIN_STEP_SHARE of the wall time at MIN_FPS or more), the colour
-field and its range; and the read-outs (rates, the step / draw split of a frame, the
-total energy). app/gui.py draws it and feeds it input; tests/test_gui.py drives it
-directly.
+the --gui-script file can change: method, pressure solver (WCSPH or DFSPH), C_S,
+viscosity multiplier, pause, single step, reset to t = 0, steps per frame (fixed,
+or chosen by choose_steps() to give stepping at least MIN_STEP_SHARE of the wall
+time at MIN_FPS or more), the colour field and its range; and the read-outs (rates,
+the step / draw split of a frame, the total energy, DFSPH's iterations and density
+error). app/gui.py draws it and feeds it input, app/gui_script.py reads the
+--gui-script file for it; tests/test_gui.py drives it directly.
 
 Parameter changes go into sim.params and act at the next step; nothing here
 recompiles a kernel. A DivergenceError pauses the run with the message in
@@ -22,6 +23,9 @@ import time
 
 from solver import DivergenceError
 from solver.params import METHODS
+from solver.schema import PRESSURE_SOLVERS
+
+from .progress import solver_text
 
 # the automatic steps per frame (choose_steps): stepping gets at least MIN_STEP_SHARE of the wall time and the
 # display at least MIN_FPS; within those bounds it aims at STEP_SHARE_AIM, and draws no faster than MAX_FPS_AIM
@@ -40,6 +44,7 @@ FIELDS = ("speed", "pressure", "density", "nu_t")
 FIELD_LABELS = {"speed": "|v| [m/s]", "pressure": "p [Pa]", "density": "rho [kg/m^3]", "nu_t": "nu_t [m^2/s]"}
 FIELD_NAMES = {"speed": "velocity magnitude", "pressure": "pressure", "density": "density",
                "nu_t": "eddy viscosity nu_t"}
+PRESSURE_NAMES = {"wcsph": "WCSPH (equation of state)", "dfsph": "DFSPH (divergence-free)"}  # PRESSURE_SOLVERS
 
 
 def default_ranges(scene, vmax: float = 3.0) -> dict:
@@ -59,6 +64,12 @@ def total_energy(sim) -> float:
     return float(sim.energy()["total"])
 
 
+def state_solver(sim) -> str:
+    """The pressure solver the Simulation's current state belongs to: the last step's, which differs from
+    sim.params.pressure between a change and the next step (Simulation._switch_pressure, called from step)."""
+    return getattr(sim, "_pressure_last", sim.params.pressure)
+
+
 class GuiController:
     """The model of the window: a Simulation plus the state of every control."""
 
@@ -72,9 +83,13 @@ class GuiController:
         self.probes = probes
         self.probe_units = probe_units(probes.specs, sim.dim) if probes is not None else []
         self.initial = sim.state()  # t = 0, for reset
+        self.initial_solver = state_solver(sim)  # the pressure solver that state belongs to
         self.clock = clock
         self._energy_fn = energy
         self.energy0 = energy(sim)    # E at t = 0
+        # the Simulation's reference energy then: a change of pressure solver moves it by the internal energy that
+        # WCSPH stores and DFSPH does not, and the read-out's reference moves with it (energy())
+        self._sim_energy0 = getattr(sim, "energy0", None)
         self._energy = (self.energy0, clock())  # (E, when computed)
         self._log_sink = log
         self.paused = False
@@ -109,7 +124,7 @@ class GuiController:
 
     def model(self) -> dict:
         p = self.sim.params
-        return {"method": p.method, "cs": float(p.cs), "visc_mult": p.effective_visc_mult,
+        return {"method": p.method, "pressure": p.pressure, "cs": float(p.cs), "visc_mult": p.effective_visc_mult,
                 "visc_default": p.visc_mult is None, "delta_sph": p.effective_delta_sph}
 
     # ------------------------------------------------------------ model controls
@@ -144,6 +159,20 @@ class GuiController:
                  visc_mult=self.sim.params.effective_visc_mult)
         if self.restart_on_method:
             self.reset()
+
+    def set_pressure(self, solver: str) -> None:
+        """'wcsph' | 'dfsph': the Simulation switches at the next step, from the current state."""
+        if solver not in PRESSURE_SOLVERS:
+            raise ValueError(f"pressure {solver!r}: one of {', '.join(PRESSURE_SOLVERS)}")
+        if solver == self.sim.params.pressure:
+            return
+        self.sim.params.pressure = solver
+        self.log("pressure", value=solver)
+
+    def toggle_pressure(self) -> None:
+        """The other pressure solver (the key p)."""
+        now = PRESSURE_SOLVERS.index(self.sim.params.pressure)
+        self.set_pressure(PRESSURE_SOLVERS[(now + 1) % len(PRESSURE_SOLVERS)])
 
     def set_restart_on_method(self, on: bool) -> None:
         on = bool(on)
@@ -180,8 +209,13 @@ class GuiController:
         return n
 
     def reset(self) -> None:
-        """Back to t = 0 with the current model; a pause caused by divergence or t_end ends."""
+        """Back to t = 0 with the current model (the pressure solver too); a pause caused by divergence or t_end
+        ends."""
         self.sim.load_state(self.initial)
+        if hasattr(self.sim, "_pressure_last"):
+            # the t = 0 state is the initial solver's (its reference energy too): under the other one the next step
+            # converts it as a live change does
+            self.sim._pressure_last = self.initial_solver
         was = self.diverged
         self.diverged = None
         self._t_end_done = False
@@ -236,8 +270,9 @@ class GuiController:
         return out
 
     # ------------------------------------------------------------ one action by name
-    ACTIONS = ("pause", "resume", "toggle_pause", "step", "reset", "method", "cs", "visc", "visc_default",
-               "steps_per_frame", "field", "auto_range", "restart_on_method", "save", "record", "quit")
+    ACTIONS = ("pause", "resume", "toggle_pause", "step", "reset", "method", "pressure", "toggle_pressure", "cs",
+               "visc", "visc_default", "steps_per_frame", "field", "auto_range", "restart_on_method", "save", "record",
+               "quit")
 
     def apply(self, action: str, value=None) -> None:
         """The panel, the keys and --gui-script all end up here."""
@@ -253,6 +288,10 @@ class GuiController:
             self.reset()
         elif action == "method":
             self.set_method(value)
+        elif action == "pressure":
+            self.set_pressure(value)
+        elif action == "toggle_pressure":
+            self.toggle_pressure()
         elif action == "cs":
             self.set_cs(float(value))
         elif action == "visc":
@@ -264,9 +303,9 @@ class GuiController:
         elif action == "field":
             self.set_field(value)
         elif action == "auto_range":
-            self.set_auto_range(_boolean(value))
+            self.set_auto_range(on_off(value))
         elif action == "restart_on_method":
-            self.set_restart_on_method(_boolean(value))
+            self.set_restart_on_method(on_off(value))
         elif action in ("save", "record", "quit"):
             self.request(action)
         else:
@@ -370,18 +409,25 @@ class GuiController:
         return out
 
     def energy(self) -> tuple:
-        """(E, E - E(t = 0)) [J; J/m in 2D], recomputed at most every ENERGY_EVERY_S."""
+        """(E, E - E(t = 0)) [J; J/m in 2D], recomputed at most every ENERGY_EVERY_S. E(t = 0) is the solver's
+        in use: after a change of pressure solver, the reference moves as the Simulation's does."""
+        sim = self.sim
         e, when = self._energy
         now = self.clock()
-        if now - when >= ENERGY_EVERY_S:
-            e = self._energy_fn(self.sim)
+        # between a change of pressure solver and the next step, E would already be the new solver's and its
+        # reference still the old one's: the last E stands
+        if now - when >= ENERGY_EVERY_S and sim.params.pressure == state_solver(sim):
+            e = self._energy_fn(sim)
             self._energy = (e, now)
-        return e, e - self.energy0
+        shift = 0.0 if self._sim_energy0 is None else float(sim.energy0) - self._sim_energy0
+        return e, e - self.energy0 - shift
 
     def status(self) -> dict:
         sim = self.sim
         energy, d_energy = self.energy()
         state = "diverged" if self.diverged else ("paused" if self.paused else "running")
+        df = sim.params.pressure == "dfsph"
+        solves = sim.solver_stats if df else {}  # DFSPH's last step
         return {"t": sim.t, "step": sim.step_count, "dt": sim.dt, "n": sim.n, "n_fluid": sim.n_fluid,
                 "steps_per_frame": self.steps_per_frame, "auto_steps": self.auto_steps, "state": state,
                 "pause_reason": self.pause_reason, "diverged": self.diverged, "field": self.field,
@@ -389,6 +435,8 @@ class GuiController:
                 "step_time": self._step_time, "draw_time": self._other_time,
                 "steps_time": None if self._step_time is None else self._step_time * self.steps_per_frame,
                 "energy": energy, "energy_change": d_energy, "density_diffusion": sim.params.diffusion_label(),
+                "solver_iterations": solves.get("iterations_density"), "density_error": solves.get("density_error"),
+                "solver_text": solver_text(sim).strip() if df else "",
                 "probes": self.probe_values(), **self.model(), **self.rates()}
 
     def probe_values(self) -> list:
@@ -404,111 +452,11 @@ def probe_units(specs, dim: int) -> list:
     return [u for s in specs for u in units[s["kind"]]]
 
 
-# ---------------------------------------------------------------- --gui-script
-class ScriptError(ValueError):
-    pass
-
-
-def parse_script(text: str, source: str = "--gui-script") -> list:
-    """Timed actions, one a line: WHEN ACTION [VALUE]   (# starts a comment)
-
-    WHEN is a frame number (`30`), wall seconds after the first frame (`2.5s`) or a
-    simulated time reached (`t=0.05`). ACTION is one of GuiController.ACTIONS, or
-    `key K` (the key K as if pressed). Returns [(kind, when, action, value)] with kind
-    'frame' | 'wall' | 'sim', in file order.
-    """
-    out = []
-    for no, raw in enumerate(text.splitlines(), 1):
-        line = raw.split("#", 1)[0].strip()
-        if not line:
-            continue
-        parts = line.split()
-        if len(parts) < 2 or len(parts) > 3:
-            raise ScriptError(f"{source} line {no}: {raw.strip()!r}: WHEN ACTION [VALUE], e.g. '2.5s cs 0.2'")
-        when, action = parts[0], parts[1]
-        value = _script_value(parts[2]) if len(parts) == 3 else None
-        try:
-            if when.startswith("t="):
-                kind, w = "sim", float(when[2:])
-            elif when.endswith("s"):
-                kind, w = "wall", float(when[:-1])
-            else:
-                kind, w = "frame", int(when)
-        except ValueError:
-            w = math.nan
-        if not (math.isfinite(w) and w >= 0):
-            raise ScriptError(f"{source} line {no}: {when!r}: a frame number (30), seconds (2.5s) "
-                              "or a simulated time (t=0.05), each >= 0") from None
-        if action not in GuiController.ACTIONS and action != "key":
-            raise ScriptError(f"{source} line {no}: {action!r}: one of {', '.join(GuiController.ACTIONS)}, key")
-        if action == "key" and value is None:
-            raise ScriptError(f"{source} line {no}: 'key' needs a key, e.g. '30 key space'")
-        allowed = _value_error(action, value)
-        if allowed:
-            raise ScriptError(f"{source} line {no}: {raw.strip()!r}: {action} takes {allowed}")
-        out.append((kind, w, action, value))
-    return out
-
-
-def _number(v) -> bool:
-    return isinstance(v, (int, float)) and math.isfinite(v)
-
-
-def _value_error(action: str, value):
-    """What the action's VALUE may be, where this one is not that (every line is checked before the window
-    opens, so that none fails mid-run); None where it is fine."""
-    if action == "method":
-        ok = value in METHODS or (isinstance(value, int) and 1 <= value <= len(METHODS))
-        return None if ok else f"a method: {', '.join(METHODS)} or 1 .. {len(METHODS)}"
-    if action == "cs":
-        return None if _number(value) else f"a Smagorinsky constant, a number (set within {CS_RANGE[0]:g} .. " \
-                                            f"{CS_RANGE[1]:g})"
-    if action == "visc":
-        return None if value in (None, "default") or (_number(value) and value > 0) else \
-            f"a viscosity multiplier > 0 (set within {VISC_RANGE[0]:g} .. {VISC_RANGE[1]:g}) or default"
-    if action == "steps_per_frame":
-        return None if value in (None, "auto") or isinstance(value, int) else \
-            f"a whole number of steps (set within {SPF_RANGE[0]} .. {SPF_RANGE[1]}) or auto"
-    if action == "field":
-        return None if value in FIELDS else f"a field: one of {', '.join(FIELDS)}"
-    if action in ("auto_range", "restart_on_method"):
-        try:
-            _boolean(value)
-        except ValueError:
-            return "on or off (or nothing: on)"
-        return None
-    if action == "key":
-        return None
-    return None if value is None else "no value"
-
-
-class ScriptPlayer:
-    """Hands out the script's actions as they fall due (each once, in file order)."""
-
-    def __init__(self, items):
-        self.items = list(items)
-
-    def due(self, frame: int, wall: float, sim_t: float) -> list:
-        ready = []
-        while self.items:
-            kind, when, action, value = self.items[0]
-            now = {"frame": frame, "wall": wall, "sim": sim_t}[kind]
-            if now + 1e-12 < when:
-                break
-            ready.append((action, value))
-            self.items.pop(0)
-        return ready
-
-    @property
-    def done(self) -> bool:
-        return not self.items
-
-
 # ---------------------------------------------------------------- keys
 KEY_ACTIONS = {" ": ("toggle_pause", None), "r": ("reset", None), "s": ("save", None),
-               "1": ("method", 1), "2": ("method", 2), "3": ("method", 3),
+               "1": ("method", 1), "2": ("method", 2), "3": ("method", 3), "p": ("toggle_pressure", None),
                "q": ("quit", None), "Escape": ("quit", None)}
-HELP_LINE = "keys: space pause/resume | r reset | s save PNG | 1/2/3 sph/xsph/present | q or Esc quit"
+HELP_LINE = "keys: space pause/resume | r reset | s save PNG | 1/2/3 sph/xsph/present | p wcsph/dfsph | q or Esc quit"
 
 
 def key_action(key: str):
@@ -527,7 +475,8 @@ def _clamp_int(v, lo, hi):
     return int(min(max(int(v), lo), hi))
 
 
-def _boolean(v) -> bool:
+def on_off(v) -> bool:
+    """on / off (true, yes, 1 / false, no, 0) or a Python truth value; nothing (None) is on."""
     if isinstance(v, str):
         if v.lower() in ("1", "true", "on", "yes"):
             return True
@@ -535,17 +484,6 @@ def _boolean(v) -> bool:
             return False
         raise ValueError(f"{v!r}: on or off")
     return bool(v) if v is not None else True
-
-
-def _script_value(s: str):
-    try:
-        return int(s)
-    except ValueError:
-        pass
-    try:
-        return float(s)
-    except ValueError:
-        return s
 
 
 def log_visc_to_mult(u: float) -> float:

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from app import gui_script
 from app import gui_state as gs
 from solver import Params, Simulation, scene
 
@@ -33,6 +34,7 @@ def ctrl(sim):
     yield c
     sim.params.cs, sim.params.visc_mult, sim.params.dt_fixed = 0.1, None, None
     sim.set_method("sph")
+    c.set_pressure("wcsph")
     c.reset()
 
 
@@ -148,6 +150,69 @@ def test_divergence_turns_the_status_red_and_reset_recovers(ctrl, sim):
     ctrl.apply("reset")
     assert ctrl.status()["state"] == "running" and ctrl.diverged is None and sim.t == 0.0
     assert ctrl.run_frame() == 50
+
+
+def test_the_pressure_solver_switches_the_running_simulation_at_the_next_step(ctrl, sim, monkeypatch):
+    """WCSPH -> DFSPH from the current state: DFSPH's solves run (iterations > 0), its dt follows the flow
+    speed (several times WCSPH's acoustic one), the status and the read-outs name the solver and its solve, and
+    the energy read-out's reference moves with the Simulation's (the internal energy that WCSPH stores and DFSPH
+    does not is no loss)."""
+    from app import gui
+    ctrl.run_frame()
+    dt_wcsph, t1, s1 = sim.dt, sim.t, sim.step_count
+    internal = sim.energy()["internal"]
+    st = ctrl.status()
+    assert st["pressure"] == "wcsph" and st["solver_iterations"] is None and st["density_error"] is None
+    assert "pressure solver: wcsph" in gui.readout_lines(st, dim=2)
+    ctrl.apply("pressure", "dfsph")
+    assert sim.params.pressure == "dfsph" and (sim.t, sim.step_count) == (t1, s1)  # acts at the next step
+    assert [e["value"] for e in ctrl.events if e["event"] == "pressure"] == ["dfsph"]
+    ctrl.run_frame()
+    stats = sim.solver_stats
+    assert stats["iterations_density"] > 0 and 0 <= stats["density_error"] <= sim.params.dfsph_density_error
+    assert sim.dt > 5 * dt_wcsph and sim.step_count == s1 + 3
+    monkeypatch.setattr(gs, "ENERGY_EVERY_S", 0.0)  # the energy read-out recomputed now
+    st = ctrl.status()
+    assert (st["pressure"], st["solver_iterations"], st["density_error"]) == \
+        ("dfsph", stats["iterations_density"], stats["density_error"])
+    e = sim.energy()  # DFSPH's budget, its reference moved by WCSPH's internal energy at the switch
+    assert st["energy_change"] == pytest.approx(e["total"] - e["total_0"], rel=1e-9, abs=1e-12)
+    assert internal > 0 and abs(st["energy_change"]) < 0.5 * internal
+    text = "\n".join(gui.readout_lines(st, dim=2))
+    assert f"pressure solver: dfsph {stats['iterations_density']} it, {stats['density_error']:.3f} %" in text
+    assert "DFSPH, div v = 0" in text
+    ctrl.apply(*gs.key_action("p"))  # p toggles back
+    assert sim.params.pressure == "wcsph"
+    ctrl.run_frame()
+    assert sim.dt < 2 * dt_wcsph and ctrl.status()["solver_iterations"] is None
+
+
+def test_a_bad_pressure_solver_is_refused_and_changes_nothing(ctrl, sim):
+    with pytest.raises(ValueError, match=r"^pressure 'iisph': one of wcsph, dfsph$"):
+        ctrl.apply("pressure", "iisph")
+    with pytest.raises(ValueError, match="one of wcsph, dfsph"):
+        ctrl.apply("pressure", None)
+    assert sim.params.pressure == "wcsph" and not [e for e in ctrl.events if e["event"] == "pressure"]
+    with pytest.raises(gui_script.ScriptError, match="pressure takes a pressure solver: one of wcsph, dfsph"):
+        gui_script.parse_script("5 pressure iisph\n")
+    with pytest.raises(gui_script.ScriptError, match="pressure takes"):
+        gui_script.parse_script("5 pressure\n")
+
+
+def test_reset_keeps_the_pressure_solver_and_starts_it_from_t0(ctrl, sim):
+    """After a reset under DFSPH the run is the one DFSPH starts at t = 0: the energy audit closes, as it does
+    where the run was DFSPH from the start (the t = 0 state is WCSPH's, internal energy included)."""
+    ctrl.run_frame()
+    ctrl.apply("pressure", "dfsph")
+    ctrl.run_frame()
+    ctrl.apply("reset")
+    assert sim.params.pressure == "dfsph" and sim.t == 0.0 and sim.step_count == 0
+    assert ctrl.energy() == (ctrl.energy0, 0.0)
+    ctrl.run_frame()
+    e = sim.energy()
+    assert sim.solver_stats["iterations_density"] > 0 and sim.dt > 1e-3
+    assert abs(e["closure"]) < 1e-5 * abs(e["total"])  # without the conversion: WCSPH's internal energy, 2e-3
+    assert ctrl.status()["pressure"] == "dfsph"
 
 
 class _Clock:
@@ -294,18 +359,20 @@ def test_keys_field_and_requests(ctrl):
 
 
 def test_script_parsing_and_timing():
-    items = gs.parse_script("# comment\n5 cs 0.2\n1.5s method present\nt=0.01 key space\n\n90 quit\n")
+    items = gui_script.parse_script("# comment\n5 cs 0.2\n1.5s method present\nt=0.01 key space\n\n90 quit\n")
     assert items == [("frame", 5, "cs", 0.2), ("wall", 1.5, "method", "present"), ("sim", 0.01, "key", "space"),
                      ("frame", 90, "quit", None)]
-    p = gs.ScriptPlayer(items)
+    p = gui_script.ScriptPlayer(items)
     assert p.due(4, 9.0, 1.0) == []
     assert p.due(5, 0.0, 0.0) == [("cs", 0.2)]
     assert p.due(6, 1.6, 0.0) == [("method", "present")]
     assert p.due(7, 1.7, 0.02) == [("key", "space")]
     assert p.due(90, 2.0, 0.02) == [("quit", None)] and p.done
+    assert gui_script.parse_script("40 pressure dfsph\n2s toggle_pressure\n") == \
+        [("frame", 40, "pressure", "dfsph"), ("wall", 2.0, "toggle_pressure", None)]
     for bad in ("5", "x cs 1", "5 fly", "5 key", "1 cs 1 2"):
-        with pytest.raises(gs.ScriptError):
-            gs.parse_script(bad)
+        with pytest.raises(gui_script.ScriptError):
+            gui_script.parse_script(bad)
 
 
 # ---------------------------------------------------------------- drawing helpers (no window)
@@ -422,7 +489,8 @@ def _image_checks(path: Path):
 @pytest.mark.skipif(not LAVAPIPE, reason="no Mesa lavapipe Vulkan driver (apt-get install mesa-vulkan-drivers)")
 def test_offscreen_window_with_a_script(tmp_path):
     script = tmp_path / "s.txt"
-    script.write_text("3 cs 0.2\n4 method xsph\n5 field pressure\n8 record\n12 record\n12 save\n14 quit\n")
+    script.write_text("3 cs 0.2\n4 method xsph\n5 field pressure\n6 pressure dfsph\n8 record\n12 record\n12 save\n"
+                      "14 quit\n")
     log = tmp_path / "log.jsonl"
     r = _cli([*COARSE, "--gui-offscreen", "--gui-script", str(script), "--gui-log", str(log),
               "--gui-out", str(tmp_path / "out"), "--steps-per-frame", "4"], cwd=tmp_path)
@@ -431,6 +499,9 @@ def test_offscreen_window_with_a_script(tmp_path):
     quit_ = ev[-1]
     assert quit_["event"] == "quit" and quit_["method"] == "xsph" and quit_["cs"] == 0.2
     assert quit_["step"] == 15 * 4  # frames 0 to 14, 4 steps each
+    # DFSPH from frame 6: its dt (about 2 ms here) is over 10 x WCSPH's; 60 WCSPH steps would end near 6 ms
+    assert quit_["pressure"] == "dfsph" and quit_["t"] > 0.03
+    assert [e["value"] for e in ev if e["event"] == "pressure"] == ["dfsph"]
     saved = [e for e in ev if e["event"] == "saved"]
     assert len(saved) == 1 and Path(saved[0]["path"]).exists()
     _image_checks(Path(saved[0]["path"]))
@@ -561,12 +632,16 @@ def test_gui_bench_takes_rates_after_the_warm_up_and_compares_them_with_the_head
     with pytest.raises(RuntimeError, match="too short"):
         gui_bench.window_rates(recs, warmup=9.5)
     monkeypatch.setattr(gui_bench, "display_mode", lambda offscreen: "offscreen")
-    monkeypatch.setattr(gui_bench, "run_window", lambda *a: dict(w))
-    ends = []
-    monkeypatch.setattr(gui_bench, "run_headless", lambda preset, n, t_end, work: ends.append(t_end) or
+    ends, seen = [], []  # the headless runs' end times; the --set values each run got
+    monkeypatch.setattr(gui_bench, "run_window", lambda *a, sets=(): seen.append(("window", *sets)) or dict(w))
+    monkeypatch.setattr(gui_bench, "run_headless", lambda preset, n, t_end, work, sets=():
+                        seen.append(("headless", *sets)) or ends.append(t_end) or
                         {"steps_per_s": 200.0, "sim_s_per_wall_s": 2e-2})
-    res = gui_bench.bench("dambreak", [1, 2], 20.0, 4.0)
+    res = gui_bench.bench("dambreak", [1, 2], 20.0, 4.0, sets=["physics.pressure=dfsph"])
     assert ends == [0.1, 0.1]  # to the simulated time the window reached
+    assert seen == [(run, "physics.pressure=dfsph") for run in ("window", "headless") * 2]  # both runs
+    assert res["set"] == ["physics.pressure=dfsph"]
+    assert gui_bench._set_args(["a.b=1", "c.d=2"]) == ["--set", "a.b=1", "--set", "c.d=2"]
     assert [r["threads"] for r in res["runs"]] == [1, 2]
     assert res["runs"][0]["window_over_headless"] == {"sim_s_per_wall_s": pytest.approx(0.5),
                                                       "steps_per_s": pytest.approx(0.5)}
