@@ -65,9 +65,9 @@ def total_energy(sim) -> float:
 
 
 def state_solver(sim) -> str:
-    """The pressure solver the Simulation's current state belongs to: the last step's, which differs from
-    sim.params.pressure between a change and the next step (Simulation._switch_pressure, called from step)."""
-    return getattr(sim, "_pressure_last", sim.params.pressure)
+    """The pressure solver the Simulation's current state belongs to (Simulation.state_pressure), which differs
+    from sim.params.pressure between a change and the next step."""
+    return getattr(sim, "state_pressure", sim.params.pressure)
 
 
 class GuiController:
@@ -83,7 +83,6 @@ class GuiController:
         self.probes = probes
         self.probe_units = probe_units(probes.specs, sim.dim) if probes is not None else []
         self.initial = sim.state()  # t = 0, for reset
-        self.initial_solver = state_solver(sim)  # the pressure solver that state belongs to
         self.clock = clock
         self._energy_fn = energy
         self.energy0 = energy(sim)    # E at t = 0
@@ -211,11 +210,7 @@ class GuiController:
     def reset(self) -> None:
         """Back to t = 0 with the current model (the pressure solver too); a pause caused by divergence or t_end
         ends."""
-        self.sim.load_state(self.initial)
-        if hasattr(self.sim, "_pressure_last"):
-            # the t = 0 state is the initial solver's (its reference energy too): under the other one the next step
-            # converts it as a live change does
-            self.sim._pressure_last = self.initial_solver
+        self.sim.load_state(self.initial)  # the initial solver's state: under the other, the next step converts it
         was = self.diverged
         self.diverged = None
         self._t_end_done = False

@@ -232,7 +232,8 @@ class ParticleState:
                 "lost_x": np.array([r["position"] for r in self.lost]).reshape(-1, self.dim),
                 "lost_v": np.array([r["velocity"] for r in self.lost]).reshape(-1, self.dim),
                 "lost_wall": np.array([r["reason"] == "wall" for r in self.lost]),
-                "n_in_wall": self.n_in_wall, "max_wall_depth": self.max_wall_depth, **self._df_state()}
+                "n_in_wall": self.n_in_wall, "max_wall_depth": self.max_wall_depth, "dfsph_state": int(self._pressure_last == "dfsph"),
+                **self._df_state()}
 
     def load_state(self, st: dict) -> None:
         """Restore a state() dict (same scene)."""
@@ -262,4 +263,6 @@ class ParticleState:
                                                  np.asarray(st.get("lost_wall", [])))]
         self.n_in_wall = int(st.get("n_in_wall", 0))
         self.max_wall_depth = float(st.get("max_wall_depth", 0.0))
+        if "dfsph_state" in st:  # the solver the state belongs to: under the other, the next step converts it
+            self._pressure_last = "dfsph" if int(st["dfsph_state"]) else "wcsph"
         self._df_load_state(st)

@@ -228,6 +228,13 @@ class Simulation(ParticleState, WallPass, ParticlePasses, LanePasses, Divergence
         self._pressure_last = self.params.pressure  # the pressure solver of the last step (a live switch)
 
     @property
+    def state_pressure(self) -> str:
+        """The pressure solver the current state belongs to (its pressure, its reference energy): the last step's,
+        or a loaded state's; params.pressure differs from it between a change and the next step, which converts
+        the state (_switch_pressure)."""
+        return self._pressure_last
+
+    @property
     def works(self) -> dict:
         """The energy audit's cumulative works [J] by name (audit.WORKS)."""
         return self.audit.works
