@@ -1,8 +1,8 @@
 """Speed against accuracy, and stability where methods fail: `sph-app bench speed|accuracy|stability`.
 
-    sph-app bench speed     [--quick] [--out DIR] [--methods ...] [--threads N]
+    sph-app bench speed     [--quick] [--out DIR] [--methods ...] [--pressure wcsph,dfsph] [--threads N]
     sph-app bench overhead  [--quick] [--out DIR] [--threads N]
-    sph-app bench accuracy  [--quick] [--out DIR] [--dx 0.0073 --dx 0.005 ...] [--t-end 0.3]
+    sph-app bench accuracy  [--quick] [--out DIR] [--dx 0.0073 --dx 0.005 ...] [--pressure ...] [--t-end 0.3]
     sph-app bench stability [--quick] [--out DIR] [--dx ...] [--visc 1,3,10,30,100] [--t-end 1.0]
 
 Every cell of a sweep is stored as DIR/cells/<name>.json when it finishes; a sweep that
@@ -21,6 +21,10 @@ Beside each cell, a fixed compute-bound loop is timed before and after it (machi
 the VM's speed of that minute, to read the cell's rate against.
 Also the Taichi compile time cold (empty offline cache, a fresh process) and warm,
 and the cost per phase (prepass, forces, update, sort, rendering) at one size.
+
+speed and accuracy chart each pressure solver of --pressure (default both, physics.md 3.10): DFSPH's cells take a
+quarter of the steps (each is several WCSPH steps' cost and covers about 16 times their simulated time), and
+wall seconds per simulated second is the figure that compares the two.
 
 overhead: the fixed cost of a step (kernel launches, syncs, Python), the intercept of the step time of sph
 on the dam break at 50, 200 and 800 fluid particles (the default Verlet scheme), as
@@ -48,10 +52,10 @@ from .argbase import Parser, add_config_options, check_positive
 from .fileio import atomic_savez, atomic_write_text, write_json
 from .outdir import OutputFolder, subfolder
 
-SPEED_COLUMNS = ["dim", "method", "integrator", "n_fluid", "n_total", "steps", "wall_s", "particle_steps_per_s",
+SPEED_COLUMNS = ["dim", "method", "pressure", "integrator", "n_fluid", "n_total", "steps", "wall_s", "particle_steps_per_s",
                  "wall_s_per_sim_s", "developed", "threads", "repeats", "particle_steps_per_s_min",
                  "particle_steps_per_s_max", "probe_ms"]
-ACCURACY_COLUMNS = ["method", "dx", "n_fluid", "status", "t_end", "wall_s", "steps", "rms_Z", "shift_T",
+ACCURACY_COLUMNS = ["method", "pressure", "dx", "n_fluid", "status", "t_end", "wall_s", "steps", "rms_Z", "shift_T",
                     "rms_Z_shifted", "rms_H"]
 STABILITY_COLUMNS = ["method", "delta_sph", "visc_mult", "dx", "n_fluid", "status", "t_reached", "reason",
                      "max_density_error", "wall_s", "steps"]
@@ -60,6 +64,8 @@ STABILITY_COLUMNS = ["method", "delta_sph", "visc_mult", "dx", "n_fluid", "statu
 OUTPUTS = (r"(speed|overhead|accuracy|stability)(_[\w.]+)?\.(csv|json|png)", r"cells/[\w.+-]+\.(json|npz)")
 DEV_DX, DEV_T = 0.146 / 71, 0.4  # 71 x 142 = 10,082 fluid particles
 REPEATS = 3  # timed runs per speed cell (the median is reported)
+DFSPH_STEP_SHARE = 4  # a DFSPH speed cell times 1/4 of a WCSPH cell's steps (about as many wall seconds)
+PRESSURES = ("wcsph", "dfsph")
 
 
 # ---------------------------------------------------------------- cells and files
@@ -169,10 +175,17 @@ def _scene_3d(n_target: int):
     return scene.dam_break(float(dx), dim=3, width_particles=across, across="periodic")
 
 
+def _pressure_tag(pressure: str) -> str:
+    """A cell name's suffix: WCSPH's cells keep the names they had before the pressure solver was a choice."""
+    return "" if pressure == "wcsph" else f"_{pressure}"
+
+
 def _measure(sc, method, steps, warmup, developed, threads, profile=False, integrator="symplectic",
-             repeats: int = 1) -> dict:
+             repeats: int = 1, pressure: str = "wcsph") -> dict:
     from solver import Params, Simulation
-    sim = Simulation(sc, Params(method=method, integrator=integrator))
+    sim = Simulation(sc, Params(method=method, integrator=integrator, pressure=pressure))
+    if pressure == "dfsph":
+        steps = max(5, steps // DFSPH_STEP_SHARE)
     sim.profile = profile
     from .probe import machine_probe
     probe_before = machine_probe()
@@ -194,7 +207,7 @@ def _measure(sc, method, steps, warmup, developed, threads, profile=False, integ
     probe_after = machine_probe()
     k = int(np.argsort(walls)[len(walls) // 2])  # the median run
     wall = walls[k]
-    return {"dim": sc.dim, "method": method, "integrator": integrator, "n_fluid": sc.n_fluid, "n_total": sc.n, "steps": steps,
+    return {"dim": sc.dim, "method": method, "pressure": pressure, "integrator": integrator, "n_fluid": sc.n_fluid, "n_total": sc.n, "steps": steps,
             "wall_s": wall, "particle_steps_per_s": sc.n_fluid * steps / wall,
             "wall_s_per_sim_s": wall / spans[k], "first_step_s": first, "developed": developed,
             "threads": threads, "repeats": repeats,
@@ -239,7 +252,7 @@ def compile_times() -> dict:
 
 
 def bench_speed(out: Path, quick: bool, methods, threads, fresh: bool, quiet: bool, integrator="symplectic",
-                dims=(2, 3)) -> dict:
+                dims=(2, 3), pressures=("wcsph",)) -> dict:
     from solver import backend
     backend.use("cpu", "f32", threads)
     cells = Cells(out, fresh)
@@ -256,21 +269,26 @@ def bench_speed(out: Path, quick: bool, methods, threads, fresh: bool, quiet: bo
     sizes3d = [] if quick or 3 not in dims else [10_000, 50_000, 150_000]
     for sc, lev in zip(scenes2d, levels):
         for m in methods:
-            name = f"speed_2d_{sc.n_fluid}_{m}_t{threads}{tag}"
-            rec = cells.get(name) or cells.put(name, _measure(sc, m, 20 if quick else steps2d[lev], 0,
-                                                               not quick, threads, integrator=integrator,
-                                                               repeats=1 if quick else REPEATS))
-            rows.append(rec)
-            _say(quiet, f"speed 2D {m:8s} {integrator} N = {rec['n_fluid']:7d}: {rec['particle_steps_per_s'] / 1e6:.2f} M/s")
+            for pr in pressures:
+                name = f"speed_2d_{sc.n_fluid}_{m}_t{threads}{tag}{_pressure_tag(pr)}"
+                rec = cells.get(name) or cells.put(name, _measure(sc, m, 20 if quick else steps2d[lev], 0,
+                                                                   not quick, threads, integrator=integrator,
+                                                                   repeats=1 if quick else REPEATS, pressure=pr))
+                rows.append(rec)
+                _say(quiet, f"speed 2D {m:8s} {pr} {integrator} N = {rec['n_fluid']:7d}: "
+                     f"{rec['particle_steps_per_s'] / 1e6:.2f} M/s, {rec['wall_s_per_sim_s']:.3g} s per simulated s")
     for n3 in sizes3d:
         sc = _scene_3d(n3)
         for m in methods:
-            name = f"speed_3d_{sc.n_fluid}_{m}_t{threads}{tag}"
-            steps = max(5, int(1.5e6 / sc.n_fluid))
-            rec = cells.get(name) or cells.put(name, _measure(sc, m, steps, 20, False, threads,
-                                                               integrator=integrator, repeats=REPEATS))
-            rows.append(rec)
-            _say(quiet, f"speed 3D {m:8s} {integrator} N = {rec['n_fluid']:7d}: {rec['particle_steps_per_s'] / 1e6:.2f} M/s")
+            for pr in pressures:
+                name = f"speed_3d_{sc.n_fluid}_{m}_t{threads}{tag}{_pressure_tag(pr)}"
+                steps = max(5, int(1.5e6 / sc.n_fluid))
+                rec = cells.get(name) or cells.put(name, _measure(sc, m, steps, 20, False, threads,
+                                                                   integrator=integrator, repeats=REPEATS,
+                                                                   pressure=pr))
+                rows.append(rec)
+                _say(quiet, f"speed 3D {m:8s} {pr} {integrator} N = {rec['n_fluid']:7d}: "
+                     f"{rec['particle_steps_per_s'] / 1e6:.2f} M/s, {rec['wall_s_per_sim_s']:.3g} s per simulated s")
     # cost per phase at one size, rendering included: present's (the quick sweep: of the first method asked for)
     sc = scenes2d[min(1, len(scenes2d) - 1)] if scenes2d else _developed_2d([1], cache)[0]
     phased = methods[0] if quick else "present"
@@ -286,10 +304,11 @@ def bench_speed(out: Path, quick: bool, methods, threads, fresh: bool, quiet: bo
     if comp is None and not quick:
         comp = cells.put("compile", compile_times())
     # the CSV holds every stored speed cell of the folder (all thread counts); the chart this run's
-    all_rows = [{"integrator": "symplectic", **rec} for p in sorted(cache.glob("speed_*.json"))
+    all_rows = [{"integrator": "symplectic", "pressure": "wcsph", **rec} for p in sorted(cache.glob("speed_*.json"))
                 if (rec := read_cell(p)) is not None]
-    write_csv(out / "speed.csv", sorted(all_rows, key=lambda r: (r["threads"] or 0, r["integrator"], r["dim"],
-                                                                 r["method"], r["n_fluid"])), SPEED_COLUMNS)
+    write_csv(out / "speed.csv", sorted(all_rows, key=lambda r: (r["threads"] or 0, r["integrator"], r["pressure"],
+                                                                 r["dim"], r["method"], r["n_fluid"])),
+              SPEED_COLUMNS)
     if not quick:  # the chart and summary: every stored cell of this thread count and integrator, both dims
         rows = [r for r in all_rows if r["threads"] == threads and r["integrator"] == integrator]
     summary = {"machine": _machine(threads), "rows": rows, "phases_ms_per_step": phases, "compile": comp}
@@ -348,22 +367,26 @@ def _render_time(sc, reps: int = 5) -> float:
 
 # ---------------------------------------------------------------- accuracy
 
-def bench_accuracy(out: Path, quick: bool, methods, dxs, t_end, fresh: bool, quiet: bool, threads=None) -> list:
+def bench_accuracy(out: Path, quick: bool, methods, dxs, t_end, fresh: bool, quiet: bool, threads=None,
+                   pressures=("wcsph",)) -> list:
     from . import validate
     cells = Cells(out, fresh)
     rows = []
     for dx in dxs:
         for m in methods:
-            name = f"accuracy_{m}_dx{dx:g}_t{t_end:g}"
-            rec = cells.get(name, ACCURACY_COLUMNS)
-            if rec is None:
-                cfg = validate._run_config("dambreak", m, dx, [(["run", "threads"], threads)])
-                r = validate.run_one(cfg, t_end, 0.005)
-                rec = cells.put(name, {k: r[k] for k in ("method", "dx", "n_fluid", "status", "wall_s", "steps",
-                                                        "rms_Z", "shift_T", "rms_Z_shifted", "rms_H")}
-                                | {"t_end": t_end})
-            rows.append(rec)
-            _say(quiet, f"accuracy {m:8s} dx = {dx:g}: rms_Z {rec['rms_Z']:.3f} in {rec['wall_s']:.1f} s")
+            for pr in pressures:
+                name = f"accuracy_{m}_dx{dx:g}_t{t_end:g}{_pressure_tag(pr)}"
+                rec = cells.get(name, [c for c in ACCURACY_COLUMNS if c != "pressure"])
+                if rec is None:
+                    cfg = validate._run_config("dambreak", m, dx, [(["run", "threads"], threads),
+                                                                   (["physics", "pressure"], pr)])
+                    r = validate.run_one(cfg, t_end, 0.005)
+                    rec = cells.put(name, {k: r[k] for k in ("method", "dx", "n_fluid", "status", "wall_s", "steps",
+                                                            "rms_Z", "shift_T", "rms_Z_shifted", "rms_H")}
+                                    | {"t_end": t_end, "pressure": pr})
+                rec = {"pressure": "wcsph", **rec}
+                rows.append(rec)
+                _say(quiet, f"accuracy {m:8s} {pr} dx = {dx:g}: rms_Z {rec['rms_Z']:.3f} in {rec['wall_s']:.1f} s")
     write_csv(out / "accuracy.csv", rows, ACCURACY_COLUMNS)
     bench_plots.accuracy(out / "accuracy.png", rows, t_end)
     return rows
@@ -447,6 +470,8 @@ def _main(argv) -> int:
     p.add_argument("--overwrite", action="store_true", help="replace a bench's files in a folder that holds others "
                    "too (only the files a bench writes; an earlier bench's folder alone is continued without it)")
     p.add_argument("--methods", default="sph,xsph,present")
+    p.add_argument("--pressure", default="wcsph,dfsph", help="speed, accuracy: the pressure solvers to chart, "
+                   "wcsph, dfsph or both (physics.md 3.10)")
     p.add_argument("--dx", action="append", type=float, help="particle spacing in m (repeatable)")
     p.add_argument("--visc", default="1,3,10,30,100", help="viscosity multipliers (stability)")
     p.add_argument("--delta", default="0,0.1", help="delta-SPH coefficients (stability; 0: none)")
@@ -461,6 +486,10 @@ def _main(argv) -> int:
     methods = _csv_list("--methods", a.methods, str, "a comma-separated list of sph, xsph, present")
     if any(m not in METHODS for m in methods):
         raise ConfigError("--methods", a.methods, "a comma-separated list of sph, xsph, present")
+    pressures = _csv_list("--pressure", a.pressure, str, "a comma-separated list of wcsph, dfsph")
+    if any(pr not in PRESSURES for pr in pressures):
+        raise ConfigError("--pressure", a.pressure, "a comma-separated list of wcsph, dfsph")
+    a.pressures = tuple(pressures)
     viscs = _csv_list("--visc", a.visc, float, "comma-separated multipliers > 0, e.g. 1,3,10,30,100")
     for v in viscs:
         check_positive("--visc", v, "comma-separated multipliers > 0, e.g. 1,3,10,30,100")
@@ -508,12 +537,12 @@ def _sweep(a, out: Path, methods, viscs, dims, dxs, deltas) -> int:
     try:
         if a.which == "speed":
             bench_speed(out, a.quick, methods, a.threads, a.fresh, a.quiet, a.integrator or "symplectic",
-                        tuple(dims))
+                        tuple(dims), a.pressures)
         elif a.which == "overhead":
             bench_overhead(out, a.quick, a.threads, a.fresh, a.quiet, a.integrator or "verlet")
         elif a.which == "accuracy":
             bench_accuracy(out, a.quick, methods, dxs, a.t_end or (0.1 if a.quick else 0.3), a.fresh, a.quiet,
-                           a.threads)
+                           a.threads, a.pressures)
         else:
             viscs = viscs if not a.quick or a.visc != "1,3,10,30,100" else [1.0, 100.0]
             bench_stability(out, a.quick, methods, viscs, dxs, a.t_end or (0.1 if a.quick else 1.0), a.fresh,

@@ -16,18 +16,30 @@ from .fileio import save_figure
 def _save(fig, path: Path):
     save_figure(fig, path, bbox_inches="tight")
 
+# a pressure solver's look: WCSPH as before, DFSPH with open markers and dotted lines
+PRESSURE_STYLE = {"wcsph": {}, "dfsph": {"markerfacecolor": "none"}}
+
+
+def _pressure_of(r) -> str:
+    return r.get("pressure") or "wcsph"
+
+
 def speed(path, rows, phases):
     plt = pyplot()
     fig, (ax1, ax2, ax3) = plt.subplots(1, 3, figsize=(15, 4.6))
     colours = METHOD_COLOURS
     for dim, style in ((2, "o-"), (3, "s--")):
         for m in METHODS:
-            rr = sorted((r for r in rows if r["dim"] == dim and r["method"] == m), key=lambda r: r["n_fluid"])
-            if not rr:
-                continue
-            n = [r["n_fluid"] for r in rr]
-            ax1.loglog(n, [r["particle_steps_per_s"] for r in rr], style, color=colours[m], label=f"{m} {dim}D")
-            ax2.loglog(n, [r["wall_s_per_sim_s"] for r in rr], style, color=colours[m], label=f"{m} {dim}D")
+            for pr, kw in PRESSURE_STYLE.items():
+                rr = sorted((r for r in rows if r["dim"] == dim and r["method"] == m and _pressure_of(r) == pr),
+                            key=lambda r: r["n_fluid"])
+                if not rr:
+                    continue
+                n = [r["n_fluid"] for r in rr]
+                label = f"{m} {dim}D" + ("" if pr == "wcsph" else f" {pr}")
+                fmt = style if pr == "wcsph" else style[0] + ":"
+                ax1.loglog(n, [r["particle_steps_per_s"] for r in rr], fmt, color=colours[m], label=label, **kw)
+                ax2.loglog(n, [r["wall_s_per_sim_s"] for r in rr], fmt, color=colours[m], label=label, **kw)
     ax1.set_xlabel("fluid particles")
     ax1.set_ylabel("particle-steps per second")
     ax1.set_title("throughput (compile excluded)")
@@ -50,15 +62,19 @@ def accuracy(path, rows, t_end):
     fig, ax = plt.subplots(figsize=(7, 4.8))
     colours = METHOD_COLOURS
     for m in METHODS:
-        rr = sorted((r for r in rows if r["method"] == m), key=lambda r: r["wall_s"])
-        if not rr:
-            continue
-        ax.semilogx([r["wall_s"] for r in rr], [r["rms_Z"] for r in rr], "o-", color=colours[m], label=f"{m} raw")
-        ax.semilogx([r["wall_s"] for r in rr], [r["rms_Z_shifted"] for r in rr], "o:", color=colours[m],
-                    alpha=0.6, label=f"{m} after time shift")
-        for r in rr:
-            ax.annotate(f"{1000 * r['dx']:g} mm", (r["wall_s"], r["rms_Z"]), fontsize=7, xytext=(3, 3),
-                        textcoords="offset points")
+        for pr, marker in (("wcsph", "o"), ("dfsph", "s")):
+            rr = sorted((r for r in rows if r["method"] == m and _pressure_of(r) == pr), key=lambda r: r["wall_s"])
+            if not rr:
+                continue
+            name = m if pr == "wcsph" else f"{m} {pr}"
+            kw = PRESSURE_STYLE[pr]
+            ax.semilogx([r["wall_s"] for r in rr], [r["rms_Z"] for r in rr], f"{marker}-", color=colours[m],
+                        label=f"{name} raw", **kw)
+            ax.semilogx([r["wall_s"] for r in rr], [r["rms_Z_shifted"] for r in rr], f"{marker}:", color=colours[m],
+                        alpha=0.6, label=f"{name} after time shift", **kw)
+            for r in rr:
+                ax.annotate(f"{1000 * r['dx']:g} mm", (r["wall_s"], r["rms_Z"]), fontsize=7, xytext=(3, 3),
+                            textcoords="offset points")
     ax.set_xlabel(f"wall seconds for t = 0 .. {t_end:g} s")
     ax.set_ylabel("RMS error of Z = x_front / a (Martin & Moyce, Z < 4)")
     ax.set_title("Dam break: accuracy against cost")

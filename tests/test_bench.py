@@ -33,8 +33,11 @@ def test_quick_accuracy_bench(tmp_path):
     out = tmp_path / "b"
     assert bench.main_bench(["accuracy", "--quick", "--out", str(out), "--quiet"]) == 0
     rows = _rows(out / "accuracy.csv")
-    assert list(rows[0]) == bench.ACCURACY_COLUMNS and len(rows) == 3
+    assert list(rows[0]) == bench.ACCURACY_COLUMNS and len(rows) == 6  # 3 methods x 2 pressure solvers
     assert all(0 <= float(r["rms_Z"]) < 0.5 and float(r["wall_s"]) > 0 for r in rows)
+    steps = {(r["method"], r["pressure"]): int(r["steps"]) for r in rows}
+    for m in ("sph", "xsph", "present"):  # DFSPH's step follows the flow, not the sound: several times fewer
+        assert steps[m, "dfsph"] < steps[m, "wcsph"] / 4
     assert (out / "accuracy.png").stat().st_size > 5000
 
 
@@ -43,14 +46,16 @@ def test_quick_speed_bench(tmp_path):
     out = tmp_path / "b"
     assert bench.main_bench(["speed", "--quick", "--out", str(out), "--quiet", "--methods", "sph"]) == 0
     rows = _rows(out / "speed.csv")
-    assert list(rows[0]) == bench.SPEED_COLUMNS and len(rows) == 1
+    assert list(rows[0]) == bench.SPEED_COLUMNS and len(rows) == 2  # WCSPH and DFSPH
     assert all(float(r["particle_steps_per_s"]) > 0 for r in rows)  # a rate, not a speed test
+    dt = {r["pressure"]: float(r["wall_s"]) / float(r["wall_s_per_sim_s"]) / int(r["steps"]) for r in rows}
+    assert dt["dfsph"] > 5 * dt["wcsph"]  # the simulated time a step covers (the wall seconds cancel)
     assert (out / "speed.png").stat().st_size > 5000
     # the one-pass Verlet scheme: its own cells and rows beside the symplectic ones
     assert bench.main_bench(["speed", "--quick", "--out", str(out), "--quiet", "--integrator", "verlet",
                              "--methods", "sph"]) == 0
     rows = _rows(out / "speed.csv")
-    assert sorted(r["integrator"] for r in rows) == ["symplectic", "verlet"]
+    assert sorted(r["integrator"] for r in rows) == ["symplectic"] * 2 + ["verlet"] * 2
     assert (out / "speed_verlet.png").stat().st_size > 5000
 
 
