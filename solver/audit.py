@@ -17,20 +17,24 @@ dt_{n-1} + dt_n for a Verlet step, whose two interleaved chains alternate):
     delta_sph  weight m (p/rho^2) (drho/dt)_diffusion
     xsph       dt m eps x^ . (-g)                     (the positions move by dt) + its share of the stored energy
     wall_stress  the log-law bed's (solver/wall_function.py)
+    periodic   -m g . (r - r_free) of the particles that a step wraps across a periodic face (DE_PERIODIC): the
+               body force's work along that axis, which the potential -m g . r of the wrapped positions drops
     projection   DFSPH only (physics.md 3.10): the pressure solves' work, the density solve's share of the kick
                  and the divergence solve's change of the kinetic energy; there the integrator is symplectic Euler's
                  gravity mismatch, m dt g . (v^n - v^{n+1}) / 2 (solver/dfsph.py)
 
 `lost` is booked where a particle leaves (Simulation._take_out_lost).
 """
-from .passes import (DE_STORED, DE_STORED_XSPH, P_DELTA, P_DIVV, P_KGC, P_PRES, P_PRES_IE, P_VISC, P_WALL, P_WALL_IE,
-                     P_XSPH, Q_DIVV, Q_KGC, Q_PRES, Q_VISC, Q_WALL, R_DIVV, R_KGC, R_VISC, R_WALL, booked_work)
+from .passes import (DE_PERIODIC, DE_STORED, DE_STORED_XSPH, P_DELTA, P_DIVV, P_KGC, P_PRES, P_PRES_IE, P_VISC, P_WALL,
+                     P_WALL_IE, P_XSPH, Q_DIVV, Q_KGC, Q_PRES, Q_VISC, Q_WALL, R_DIVV, R_KGC, R_VISC, R_WALL,
+                     booked_work)
 
 # the energy audit's works (physics.md 3.4.2); wall_stress: the log-law bed's (solver/wall_function.py)
 # integrator: the time integrator's share of the pressure-continuity exchange between fluid particles (WCSPH), or
-# its gravity mismatch (DFSPH); projection: the work of DFSPH's pressure solves
+# its gravity mismatch (DFSPH); projection: the work of DFSPH's pressure solves; periodic: the body force's work
+# along a periodic axis, the potential -m g . r that a particle's wrap across the face drops (physics.md 3.8)
 WORKS = ("viscous", "div_v", "walls", "delta_sph", "xsph", "lost", "wall_stress", "kernel_correction", "integrator",
-         "projection")
+         "projection", "periodic")
 # the kick's works from the force pass's slots (m a_k . v^n, m a_k . v^{n-1}, m a_k . a), in this order
 KICK_SLOTS = ((P_VISC, R_VISC, Q_VISC), (P_DIVV, R_DIVV, Q_DIVV), (P_WALL, R_WALL, Q_WALL), (P_KGC, R_KGC, Q_KGC))
 
@@ -66,6 +70,7 @@ class EnergyAudit:
                 + dt * float(stats[P_PRES_IE])
         if wall_fn is not None:
             w["wall_stress"] += wall_fn.work(weight, leapfrog)
+        w["periodic"] += float(stats[DE_PERIODIC])
 
     def book_dfsph(self, stats, kick: tuple, dt: float, projection: float, gravity: float, xsph_on: bool,
                    wall_fn=None) -> None:
@@ -80,3 +85,4 @@ class EnergyAudit:
         w["integrator"] += gravity
         if wall_fn is not None:
             w["wall_stress"] += wall_fn.work(dt, False)
+        w["periodic"] += float(stats[DE_PERIODIC])

@@ -35,7 +35,7 @@ from . import backend, eos, terms
 from . import kernel as K
 from .errors import DivergenceError
 from .params import CFL_FORCE, CFL_VISCOUS
-from .passes import A_MAX, DISP2_MAX, KICK_POWERS, NEXT_SLOTS, NU_MAX, P_DELTA, P_WALL_IE, P_XSPH, V_MAX, WITH_XSPH
+from .passes import A_MAX, DISP2_MAX, KICK_POWERS, NEXT_SLOTS, NU_MAX, P_XSPH, UPDATE_POWERS, V_MAX, WITH_XSPH
 from .scene import WALL_SLIP
 
 # the longest step [s]: on the tank at rest (8 mm, sph, 1 s) the density solve reaches its 100-iteration cap at 5 ms
@@ -348,7 +348,7 @@ class DivergenceFree:
         gvec = ti.Vector(self.body)
         self._reset_next_checks()
         df[DF_PROJECTION], df[DF_GRAVITY] = 0.0, 0.0
-        self._reset_stats(KICK_POWERS + (P_WALL_IE, P_DELTA, P_XSPH))
+        self._reset_stats(KICK_POWERS + UPDATE_POWERS)
         ti.loop_config(serialize=self.df_serial)
         for a in range(self.fgrid.n_active[None]):
             va, va1 = self.v[a], self.v_n[a]
@@ -369,8 +369,8 @@ class DivergenceFree:
             self.df_kd_n[a], self.df_kv_n[a], self.df_pbar_n[a] = self.df_kd[a], self.df_kv[a], self.df_pbar[a]
             # the summation density of a splash is low by its missing neighbours, not by any expansion: the
             # divergence check sees the compression only
-            self._write_next(a, self.fgrid.wrap(self.x[a] + dt * (va1 + xs)), va1, ti.max(self.rho[a], self.rho0))
-        self._pack_stats(NEXT_SLOTS + KICK_POWERS + (P_WALL_IE, P_DELTA, P_XSPH), stats)
+            self._write_next(a, self._wrap_booked(self.x[a] + dt * (va1 + xs)), va1, ti.max(self.rho[a], self.rho0))
+        self._pack_stats(NEXT_SLOTS + KICK_POWERS + UPDATE_POWERS, stats)
 
     @ti.kernel
     def _df_carry(self, perm: ti.template()):
@@ -572,7 +572,8 @@ class DivergenceFree:
         disp = math.sqrt(max(float(self.stats[DISP2_MAX]), 0.0))
         self._timed("walls", self._walls, dt, False, disp, True)
         self._df_after_walls()
-        self.audit.book_dfsph(self.stats, kick, dt, float(df[DF_PROJECTION]) + (float(self.df_out[0]) - ke0), float(df[DF_GRAVITY]),
+        projection = float(df[DF_PROJECTION]) + (float(self.df_out[0]) - ke0)  # the kick's share + the divergence's
+        self.audit.book_dfsph(self.stats, kick, dt, projection, float(df[DF_GRAVITY]),
                               self._xsph_on(), self.wall_fn)
         self.solver_stats = {"iterations_density": it_d, "density_error": err_d, "iterations_divergence": it_v,
                              "divergence_error": err_v}

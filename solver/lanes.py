@@ -35,9 +35,10 @@ import taichi as ti
 
 from . import kernel as K
 from . import parallel, scheme, terms, vec
-from .passes import (A_MAX, CHECKSUM, EXCHANGE_POWERS, FORCE_SLOTS, KICK_POWERS, NEXT_SLOTS, NU_MAX, N_IN_WALL,
-                     N_OUT, ONE_PASS, ONLY_INVISCID, ONLY_VISCOUS, P_DELTA, P_PRES_IE, P_WALL_IE, P_XSPH, RHO_COMP,
-                     RHO_ERR, UPDATE_POWERS, V_MAX, WALL_DEPTH, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_SPS, WITH_XSPH)
+from .passes import (A_MAX, CHECKSUM, DE_PERIODIC, EXCHANGE_POWERS, FORCE_SLOTS, KICK_POWERS, NEXT_SLOTS, NU_MAX,
+                     N_IN_WALL, N_OUT, ONE_PASS, ONLY_INVISCID, ONLY_VISCOUS, P_DELTA, P_PRES_IE, P_WALL_IE, P_XSPH,
+                     RHO_COMP, RHO_ERR, UPDATE_POWERS, V_MAX, WALL_DEPTH, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_SPS,
+                     WITH_XSPH)
 from .scene import WALL, WALL_SLIP
 from .terms import ETA2
 
@@ -441,7 +442,8 @@ class LanePasses:
             s = self._lane_sums(cc, span, xa, va, self.v_n, rho_a, pa_r2, rho_a * 0.0, (), 0.0, dc, WITH_GRAD | on)
             D, D_diff, D_f, G, xs = s["D"], s["D_diff"], s["D_f"], s["G"], s["xs"]
             rho1 = rho_a + dt_ * (D + D_diff)
-            x1 = self._lane_wrap([xa[k] + dt_ * (va[k] + eps * xs[k]) for k in ti.static(range(dim))])
+            x_free = [xa[k] + dt_ * (va[k] + eps * xs[k]) for k in ti.static(range(dim))]
+            x1 = self._lane_wrap(x_free)
             self._lane_store(a0, a1, self.drho, D + D_diff)  # the density rate applied (overwrites _forces')
             self._lane_store_matrix(a0, a1, self.grad_v_n, G)
             self._lane_store_vec(a0, a1, self.x_n, x1)
@@ -462,4 +464,8 @@ class LanePasses:
             self.red[P_PRES_IE][None] += self._own_sum(own, terms.internal_energy_rate(m_b, pm_r2, D_f))
             if ti.static(on & WITH_XSPH):
                 self.red[P_XSPH][None] += self._own_sum(own, self._xsph_power(eps, xs))
+            for k in ti.static(range(dim)):  # the wraps' potential, as ParticlePasses._wrap_booked
+                if ti.static(self.fgrid.periodic[k] and self.body[k] != 0.0):
+                    wrap = x1[k] - x_free[k]
+                    self.red[DE_PERIODIC][None] += self._own_sum(own, -ti.static(m_b * self.body[k]) * wrap)
         self._pack_stats(NEXT_SLOTS + KICK_POWERS + UPDATE_POWERS + EXCHANGE_POWERS, stats)

@@ -9,11 +9,11 @@ import taichi as ti
 
 from . import eos, parallel, scheme, terms, vec, walls
 from . import kernel as K
-from .passes import (A_MAX, CHECKSUM, DISP2_MAX, EXCHANGE_POWERS, FORCE_SLOTS, KICK_POWERS, LEAPFROG_POWERS,
-                     NEXT_SLOTS, NU_MAX, N_IN_WALL, N_OUT, ONE_PASS, P_DELTA, P_DIVV, P_KGC, P_PRES, P_PRES_IE, P_VISC,
-                     P_WALL, P_WALL_IE, P_XSPH, Q_DIVV, Q_KGC, Q_PRES, Q_VISC, Q_WALL, RHO_COMP, RHO_ERR, R_DIVV, R_KGC,
-                     R_VISC, R_WALL, UPDATE_POWERS, V_MAX, WALL_DEPTH, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_KGC,
-                     WITH_SPS, WITH_XSPH)
+from .passes import (A_MAX, CHECKSUM, DE_PERIODIC, DISP2_MAX, EXCHANGE_POWERS, FORCE_SLOTS, KICK_POWERS,
+                     LEAPFROG_POWERS, NEXT_SLOTS, NU_MAX, N_IN_WALL, N_OUT, ONE_PASS, P_DELTA, P_DIVV, P_KGC, P_PRES,
+                     P_PRES_IE, P_VISC, P_WALL, P_WALL_IE, P_XSPH, Q_DIVV, Q_KGC, Q_PRES, Q_VISC, Q_WALL, RHO_COMP,
+                     RHO_ERR, R_DIVV, R_KGC, R_VISC, R_WALL, UPDATE_POWERS, V_MAX, WALL_DEPTH, WITH_DELTA, WITH_FORCES,
+                     WITH_GRAD, WITH_KGC, WITH_SPS, WITH_XSPH)
 from .scene import WALL, WALL_SLIP
 from .terms import ETA2
 
@@ -241,13 +241,14 @@ class ParticlePasses:
             D, D_diff, G, xs, D_f = s["D"], s["D_diff"], s["G"], s["xs"], s["D_f"]
             rho1 = rho_a + dt_ * (D + D_diff)
             self.drho[a] = D + D_diff  # the density rate applied (overwrites _forces' kinematic one)
-            x1 = self.fgrid.wrap(xa + dt_ * (va1 + eps * xs))
+            x_free = xa + dt_ * (va1 + eps * xs)
             if verlet_euler != 0:  # Verlet's Euler step: r^{n+1} = r^n + dt (v^n + XSPH^n) + dt^2 a^n / 2 (3.7)
                 if ti.static(on & WITH_XSPH):
                     xs = self.xs[a]
-                x1 = self.fgrid.wrap(xa + dt_ * (self.v[a] + eps * xs) + 0.5 * dt_ * dt_ * self.acc[a])
+                x_free = xa + dt_ * (self.v[a] + eps * xs) + 0.5 * dt_ * dt_ * self.acc[a]
                 # step n as the leapfrog's step n-1, with the lagged delta-SPH diffusion (integrator.py)
                 self.v_prev_n[a], self.rho_prev_n[a] = self.v[a], rho_a + 2.0 * dt_ * D_diff
+            x1 = self._wrap_booked(x_free)
             self.xs_n[a] = eps * xs
             self.grad_v_n[a] = G
             self._write_next(a, x1, va1, rho1)
@@ -327,7 +328,7 @@ class ParticlePasses:
                 xs = ti.Vector.zero(float, self.dim)
                 if eps != 0.0:
                     xs = self.xs[a]
-                x1 = self.fgrid.wrap(self.x[a] + dt_ * (va + eps * xs) + 0.5 * dt_ * dt_ * acc)
+                x1 = self._wrap_booked(self.x[a] + dt_ * (va + eps * xs) + 0.5 * dt_ * dt_ * acc)
                 self.xs_n[a] = eps * xs
                 self.v_n[a] = va1
                 self.v_prev_n[a], self.rho_prev_n[a] = va, self.rho[a] + 2.0 * dt_ * D_diff
@@ -421,6 +422,17 @@ class ParticlePasses:
         n_out = [ti.select(d_in == x[j] - lo[j], -1.0, ti.select(d_in == hi[j] - x[j], 1.0, 0.0))
                  for j in ti.static(range(dim))]
         return walls.contact_acceleration(ti.static(self.contact_k), d_in + ti.static(self.contact_skin), n_out)
+
+    @ti.func
+    def _wrap_booked(self, x_free):
+        """x_free wrapped across the periodic faces (grid.wrap, physics.md 3.8), the potential -m g . r that the wrap
+        drops booked as the body force's work: DE_PERIODIC += -m g . (x - x_free) along the periodic axes that the
+        body force has a part on (the open channel's slope); nothing is compiled in where there is none."""
+        x = self.fgrid.wrap(x_free)
+        for k in ti.static(range(self.dim)):
+            if ti.static(self.fgrid.periodic[k] and self.body[k] != 0.0):
+                self.red[DE_PERIODIC][None] += -ti.static(self.mass * self.body[k]) * (x[k] - x_free[k])
+        return x
 
     @ti.func
     def _reset_stats(self, slots: ti.template()):

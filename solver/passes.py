@@ -45,7 +45,10 @@ DISP2_MAX, N_WALLS_DONE = 27, 28
 # force between fluid particles, and the internal-energy rate m (p/rho^2) D_f of continuity between fluid
 # particles (the update pass); in time-continuous form the two cancel exactly
 P_PRES, Q_PRES, P_PRES_IE = 29, 30, 31
-N_STATS = 32
+# the potential energy -m g . r that the positions' wrap across a periodic face drops [J] (the update passes, the
+# Verlet advance, DFSPH's drift): the body force's work along a periodic axis, booked as the work `periodic`
+DE_PERIODIC = 32
+N_STATS = 33
 # the reductions of the checks of step n+1 (update)
 NEXT_SLOTS = (RHO_ERR, CHECKSUM, N_OUT, N_IN_WALL, WALL_DEPTH, RHO_COMP, DISP2_MAX)
 # the reductions a force pass writes: the time step's maxima, and the kernel correction's powers
@@ -54,8 +57,8 @@ FORCE_SLOTS = (A_MAX, V_MAX, NU_MAX, P_KGC, Q_KGC, R_KGC)
 # (ParticlePasses._book_kick): P and Q in every update, R in the Verlet advance
 KICK_POWERS = (P_VISC, Q_VISC, P_DIVV, Q_DIVV, P_WALL, Q_WALL)
 LEAPFROG_POWERS = (R_VISC, R_DIVV, R_WALL)
-# the density-rate and XSPH powers of the update (symplectic) or of the Verlet advance
-UPDATE_POWERS = (P_WALL_IE, P_DELTA, P_XSPH)
+# the density-rate and XSPH powers of the update (symplectic) or of the Verlet advance, and the wraps' potential
+UPDATE_POWERS = (P_WALL_IE, P_DELTA, P_XSPH, DE_PERIODIC)
 # symplectic Euler's exchange (the update pass; left at 0 on the Verlet scheme's Euler steps)
 EXCHANGE_POWERS = (P_PRES, Q_PRES, P_PRES_IE)
 

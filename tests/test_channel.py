@@ -273,6 +273,8 @@ def test_preset_short_coarse_run(name, pressure):
         assert (s.rho[f] / sc.rho0 - 1).max() < 0.01
     eta = channel_stats.surface_elevation(s.x[f], sc.dx, sc.info["length"], sc.info["width"])
     assert abs(np.nanmean(eta) / sc.info["depth"] - 1) < 0.1
+    e = sim.energy()  # the slope's work across the periodic faces booked (physics.md 3.8)
+    assert e["works"]["periodic"] > 0.0 and abs(e["closure"]) < 0.1 * e["works"]["periodic"]
 
 
 @pytest.mark.slow
@@ -366,3 +368,29 @@ def test_the_supercritical_bed_keeps_the_flow_on_it():
     assert y[: len(y) // 10].mean() < 0.8 * sc.dx
     # Adami's bed may let a particle past its face, and pushes it back (measured: none past it here; 3D: 0.42 dx)
     assert not sim.lost_particles() and sim.max_wall_depth < 0.1 * sc.dx
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("integrator,pressure", [("verlet", "wcsph"), ("symplectic", "wcsph"), ("verlet", "dfsph")])
+def test_the_slopes_work_across_the_periodic_face_is_booked(integrator, pressure):
+    """The 2D subcritical channel (dx = H/8, log-law bed), 0.3 L/U: the slope's driving work that the wrapped
+    positions' potential drops at the periodic face is booked as `periodic`, m_fluid g S times the fluid's mean
+    displacement within 10 %, and the budget closes to a tenth of it (without the booking the closure error
+    was that work: physics.md 3.8). Verlet's advance, the lanes' symplectic update and DFSPH's drift each wrap."""
+    cfg = config.resolve("open_channel_sub", None, ["scene.dim=2", "scene.dx=0.0286",
+                                                    f"physics.integrator={integrator}", f"physics.pressure={pressure}"])
+    sc = config.build_scene(cfg)
+    sim = Simulation(sc, config.build_params(cfg))
+    T = sc.info["length"] / sc.info["bulk_velocity"]
+    drive = sc.n_fluid * sc.rho0 * sc.dx ** 2 * sc.body_force[0]  # m_fluid g S [N/m]
+    x_sum, t_prev = 0.0, 0.0
+    ub_prev = float(sc.v[sc.kind == FLUID, 0].mean())
+    for k in range(1, 7):
+        sim.advance_to(0.05 * k * T)
+        s = sim.snapshot()
+        ub = float(s.v[s.fluid, 0].mean())
+        x_sum += 0.5 * (ub + ub_prev) * (sim.t - t_prev)
+        t_prev, ub_prev = sim.t, ub
+    e = sim.energy()
+    assert e["works"]["periodic"] == pytest.approx(drive * x_sum, rel=0.1)
+    assert abs(e["closure"]) < 0.1 * e["works"]["periodic"]
