@@ -371,12 +371,13 @@ def test_the_supercritical_bed_keeps_the_flow_on_it():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("integrator,pressure", [("verlet", "wcsph"), ("symplectic", "wcsph"), ("verlet", "dfsph")])
+@pytest.mark.parametrize("integrator,pressure", [("verlet", "wcsph"), ("symplectic", "wcsph")])
 def test_the_slopes_work_across_the_periodic_face_is_booked(integrator, pressure):
     """The 2D subcritical channel (dx = H/8, log-law bed), 0.3 L/U: the slope's driving work that the wrapped
     positions' potential drops at the periodic face is booked as `periodic`, m_fluid g S times the fluid's mean
     displacement within 10 %, and the budget closes to a tenth of it (without the booking the closure error
-    was that work: physics.md 3.8). Verlet's advance, the lanes' symplectic update and DFSPH's drift each wrap."""
+    was that work: physics.md 3.8). Verlet's advance and the lanes' symplectic update each wrap; DFSPH's drift
+    wraps as the advance does, and the 3D presets' short runs check it."""
     cfg = config.resolve("open_channel_sub", None, ["scene.dim=2", "scene.dx=0.0286",
                                                     f"physics.integrator={integrator}", f"physics.pressure={pressure}"])
     sc = config.build_scene(cfg)
