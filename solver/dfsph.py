@@ -54,8 +54,9 @@ PRESSURE_MEAN_S = 5e-3
 # a particle with more (twice the lattice's density, or h_factor above 1.8) stops the run (_df_check_lists)
 MAX_NEIGHBOURS = {2: 48, 3: 160}
 # a solve runs as one serial task (_df_solve_serial) on the CPU where its fluid's pairs, n_fluid MAX_NEIGHBOURS / 2,
-# are at most this many; above, each of an iteration's loops runs in parallel: on 2 threads the two were level
-# at about 50k fluid particles in 2D and 6,400 in 3D (performance.md, "The measurements behind the code's choices")
+# are at most this many; above, each of an iteration's loops runs in parallel. On 2 threads serial was the faster
+# up to 13k fluid particles in 2D, the two were level at 52k, and parallel was 10 % faster at 6,400 in 3D
+# (performance.md, "The measurements behind the code's choices")
 DF_SERIAL_MAX_PAIRS = 400_000
 # the slots of the drift's reductions (_df_drift): the pressure's share of the kick's work, the gravity mismatch
 DF_PROJECTION, DF_GRAVITY = 0, 1
