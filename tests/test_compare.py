@@ -244,6 +244,7 @@ def test_3d_preset_side_views(tmp_path):
         assert (p[..., 2] > 200).sum() > 100  # blue water in each side view
 
 
+@pytest.mark.slow
 def test_the_configurations_probes_are_in_compare_json(tmp_path):
     """compare with a configuration's probes: each method's values at every output time, t = 0 first, in
     compare.json; at t = 0 a load sensor on the wall behind the column reads the hydrostatic rho0 g (H - y),

@@ -56,6 +56,7 @@ def test_the_divergence_solve_removes_an_imposed_compression():
     assert compression() < 1.25 * tol
 
 
+@pytest.mark.slow
 def test_a_tank_at_rest_keeps_its_hydrostatic_pressure_and_holds_still():
     """The tank at rest (8 mm, sph, 1 s): the read-out pressure at mid-depth and in the bottom layer, averaged
     over t >= 0.5 s, within 3.5 % of rho0 g (H - y) (measured: 2.3 and 2.9 % low), nothing into the walls, and
@@ -130,6 +131,7 @@ def test_a_resumed_run_continues_bit_identically():
     assert np.array_equal(sa.x, sb.x) and np.array_equal(sa.v, sb.v)
 
 
+@pytest.mark.slow
 def test_a_3d_tank_holds():
     """The 3D tank at rest (16 mm, dbc walls, whose sums DFSPH takes as the walls' own; the free-slip side walls
     smooth planes): 0.2 s without a leak, the bottom

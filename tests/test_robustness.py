@@ -978,6 +978,7 @@ def test_a_resume_that_changes_the_run_is_refused_naming_the_flag(tmp_path, refe
     assert tree(run) == before
 
 
+@pytest.mark.slow
 def test_a_changed_run_starts_from_a_snapshot_and_says_where_it_came_from(tmp_path, reference, capsys):
     snap = reference / "snapshots" / "snap_00001.npz"  # t = 0.02 s
     out = tmp_path / "xsph"
