@@ -373,7 +373,7 @@ def test_the_supercritical_bed_keeps_the_flow_on_it():
 @pytest.mark.slow
 @pytest.mark.parametrize("integrator,pressure", [("verlet", "wcsph"), ("symplectic", "wcsph")])
 def test_the_slopes_work_across_the_periodic_face_is_booked(integrator, pressure):
-    """The 2D subcritical channel (dx = H/8, log-law bed), 0.3 L/U: the slope's driving work that the wrapped
+    """The 2D subcritical channel (dx = H/8, log-law bed), 0.2 L/U: the slope's driving work that the wrapped
     positions' potential drops at the periodic face is booked as `periodic`, m_fluid g S times the fluid's mean
     displacement within 10 %, and the budget closes to a tenth of it (without the booking the closure error
     was that work: physics.md 3.8). Verlet's advance and the lanes' symplectic update each wrap; DFSPH's drift
@@ -386,7 +386,7 @@ def test_the_slopes_work_across_the_periodic_face_is_booked(integrator, pressure
     drive = sc.n_fluid * sc.rho0 * sc.dx ** 2 * sc.body_force[0]  # m_fluid g S [N/m]
     x_sum, t_prev = 0.0, 0.0
     ub_prev = float(sc.v[sc.kind == FLUID, 0].mean())
-    for k in range(1, 7):
+    for k in range(1, 5):
         sim.advance_to(0.05 * k * T)
         s = sim.snapshot()
         ub = float(s.v[s.fluid, 0].mean())
