@@ -518,8 +518,8 @@ class DivergenceFree:
 
     def _df_time_step(self, c, dt_max) -> tuple:
         """(dt, dt_cfl): dt = min(dfsph_cfl h / (max |v| + dt_last max |a|), 0.25 sqrt(h / max |a|),
-        0.125 h^2 / nu_max, DT_MAX) (3.10), at most dt_max (in two even steps where one would leave less than
-        dt); dt_fixed where set."""
+        0.125 h^2 / nu_max, DT_MAX) (3.10), or dt_fixed where set; with dt_max, the span dt_max in even steps of at
+        most that dt."""
         st = self.stats
         a_max, v_max = float(st[A_MAX]), float(st[V_MAX])
         for name, val in (("max |a|", a_max), ("max |v|", v_max)):
@@ -538,9 +538,11 @@ class DivergenceFree:
         if self.params.dt_fixed is not None:
             dt = self.params.dt_fixed
         if dt_max is not None:
-            # a last step shorter than half the CFL step would carry its warm starts, sums of k = s alpha / dt^2,
-            # into the next step many times over: two even steps land instead
-            dt = dt_max if dt_max <= dt else (0.5 * dt_max if dt_max < 2.0 * dt else dt)
+            # the span to an output time in n = ceil(dt_max / dt) even steps: a step's pressure sum K depends on its
+            # dt (the solve stops at a density error that scales with dt^2), so a shortened step read half the
+            # hydrostatic pressure at the output it landed on, and its warm start, a sum of k = s alpha / dt^2,
+            # would carry into the next step many times over (3.10)
+            dt = dt_max / max(1, math.ceil(dt_max / dt * (1.0 - 1e-9)))
         return dt, dt_cfl
 
     def _step_dfsph(self, c, dt_max) -> float:

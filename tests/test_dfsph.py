@@ -57,11 +57,14 @@ def test_the_divergence_solve_removes_an_imposed_compression():
 
 
 @pytest.mark.slow
-def test_a_tank_at_rest_keeps_its_hydrostatic_pressure_and_holds_still():
-    """The tank at rest (8 mm, sph, 1 s): the read-out pressure at mid-depth and in the bottom layer, averaged
-    over t >= 0.5 s, within 3.5 % of rho0 g (H - y) (measured: 2.3 and 2.9 % low), nothing into the walls, and
-    the strict rule: no growth of the RMS speed from 0.5 s to 1 s and below 2 % of sqrt(g H)."""
-    sc = scene.tank_at_rest(0.008, walls="summation")
+@pytest.mark.parametrize("dx", [0.01, 0.008])
+def test_a_tank_at_rest_keeps_its_hydrostatic_pressure_and_holds_still(dx):
+    """The tank at rest (sph, 1 s, sampled every 10 ms): the read-out pressure at mid-depth and in the bottom
+    layer, averaged over t >= 0.5 s, within 3.5 % of rho0 g (H - y) (measured: 0.991 and 0.979 at 10 mm, 0.974
+    and 0.967 at 8 mm; at 10 mm the landing's shortened steps read 0.873 and 0.904 before they were even),
+    nothing into the walls, and the strict rule: no growth of the RMS speed from 0.5 s to 1 s and below 2 % of
+    sqrt(g H)."""
+    sc = scene.tank_at_rest(dx, walls="summation")
     sim = Simulation(sc, Params(method="sph", pressure="dfsph"))
     H = sc.info["depth"]
     rms, mid, bottom = {}, [], []
@@ -73,10 +76,10 @@ def test_a_tank_at_rest_keeps_its_hydrostatic_pressure_and_holds_still():
         speed = np.linalg.norm(s.v[f], axis=1)
         rms[k] = np.sqrt((speed ** 2).mean())
         if k >= 50:
-            band = np.abs(y - H / 2) < 0.008
+            band = np.abs(y - H / 2) < dx
             mid.append(np.mean(s.p[f][band] / (1000.0 * G * (H - y[band]))))
-            low = y < 0.008
-            bottom.append(np.mean(s.p[f][low]) / (1000.0 * G * (H - 0.004)))
+            low = y < dx
+            bottom.append(np.mean(s.p[f][low]) / (1000.0 * G * (H - dx / 2)))
     assert abs(np.mean(mid) - 1.0) < 0.035
     assert abs(np.mean(bottom) - 1.0) < 0.035
     assert sim.max_wall_depth == 0.0 and not sim.lost_particles()
