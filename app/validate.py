@@ -225,6 +225,12 @@ def energy_summary(energy: dict, E0: float, max_wall_depth_dx: float, n_lost: in
             "growth": growth}
 
 
+def energy_line(rec: dict) -> str:
+    """The end of a run's progress line: energy_summary's closure, walls' work, lost and in-wall counts."""
+    return (f"closure {rec['max_closure_pct']:.2f} %, walls {rec['max_walls_pct']:.2f} % of E0, "
+            f"{rec['n_lost']} lost, {rec['n_in_wall_max']} in walls")
+
+
 def _light_snapshot(snap):
     """Only what the renderer needs (x, v, kind, t, params)."""
     from types import SimpleNamespace
@@ -270,9 +276,7 @@ def run_validation(methods=DEFAULT_METHODS, dxs=DEFAULT_DXS, out_dir="validation
         return (f"{m} dx = {dx:g} m, {rec['n_fluid']} fluid: {rec['status']} "
                 f"at t = {rec['t_reached']:.3f} s, {rec['steps']} steps, {rec['wall_s']:.1f} s wall; "
                 f"rms Z = {rec['rms_Z']:.3f} (shift T {rec['shift_T']:+.3f}: {rec['rms_Z_shifted']:.3f}), "
-                f"rms H = {rec['rms_H']:.3f}; energy: rise {rec['max_dE_pct']:.2f} %, closure "
-                f"{rec['max_closure_pct']:.2f} %, walls {rec['max_walls_pct']:.2f} % of E0, "
-                f"{rec['n_lost']} lost, {rec['n_in_wall_max']} in walls")
+                f"rms H = {rec['rms_H']:.3f}; energy: rise {rec['max_dE_pct']:.2f} %, {energy_line(rec)}")
 
     collect(folder, overwrite, results, runs(cfgs, t_end, sample_dt, jobs, guard, quiet, _run_child), len(cfgs),
             write_outputs, line, quiet, each=lambda i, rec: _write_panel_images(out, rec, finest=(cfgs[i][1] == min(dxs))))

@@ -46,7 +46,7 @@ from . import guards, schedule
 from .argbase import check_positive
 from .colours import pyplot
 from .fileio import atomic_write_text, json_text, save_figure
-from .validate import _check_dxs, _check_methods, _f2, _f3, _fmt, _run_config, energy_summary
+from .validate import _check_dxs, _check_methods, _f2, _f3, _fmt, _run_config, energy_line, energy_summary
 from .validate_plots import _colour, _status_note, _styles
 from .validate_runs import GAP_DT, GAP_WINDOW, collect, command, overridden, prepare, runs
 
@@ -230,8 +230,7 @@ def run_validation(methods=DEFAULT_METHODS, dxs=None, out_dir="validation", t_en
                 f"steps, {rec['wall_s']:.1f} s wall; RMS P1 {_f3(rec['rms_P1'])} over [2, 7], "
                 f"{_f3(rec['rms_P1_early'])} over [2, 5.5]; mean P1 [3, 5] {_f3(rec['mean_P1'])}; peak "
                 f"{_f3(rec['peak_P1'])} at t* {_f3(rec['t_peak'])}; gaps bed {_f3(rec['gap_bed'])} dx, far "
-                f"wall {_f3(rec['gap_far'])} dx; energy closure {rec['max_closure_pct']:.2f} %, walls "
-                f"{rec['max_walls_pct']:.2f} % of E0, {rec['n_lost']} lost, {rec['n_in_wall_max']} in walls")
+                f"wall {_f3(rec['gap_far'])} dx; energy {energy_line(rec)}")
 
     collect(folder, overwrite, results, runs(cfgs, t_end, sample_dt, jobs, guard, quiet, _run_child), len(cfgs),
             write_outputs, line, quiet)

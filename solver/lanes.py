@@ -68,6 +68,13 @@ class LanePasses:
         return out
 
     @ti.func
+    def _lane_chunk(self, t):
+        """Chunk t's first particle a0 (its flag bits masked off, see the module's docstring), its end a1, its
+        cell's coordinates and its span."""
+        return (self.fgrid.chunk_a0[t] & 0x3FFFFFFF, self.fgrid.chunk_a1[t],
+                self.fgrid.coord_of(self.fgrid.chunk_cell[t]), self.fgrid.chunk_span[t])
+
+    @ti.func
     def _lane_load_vec(self, a0, f: ti.template()):
         """The components of vector field f[a0 .. a0 + LANES - 1], a list of dim lane vectors."""
         return [self._lane_load_component(a0, f, k) for k in ti.static(range(self.dim))]
@@ -362,8 +369,7 @@ class LanePasses:
             if t < 0:
                 continue
             nu, dv, dc = nu_m, div_v, delta_coeff  # loop-local copies (see ParticlePasses._forces)
-            a0, a1 = self.fgrid.chunk_a0[t] & 0x3FFFFFFF, self.fgrid.chunk_a1[t]  # see the module's docstring
-            cc, span = self.fgrid.coord_of(self.fgrid.chunk_cell[t]), self.fgrid.chunk_span[t]
+            a0, a1, cc, span = self._lane_chunk(t)
             xa = self._lane_load_vec(a0, self.x)
             va = self._lane_load_vec(a0, self.v)
             rho_a = self._lane_load(a0, self.rho)
@@ -433,8 +439,7 @@ class LanePasses:
             if t < 0:
                 continue
             dt_, eps, dc = dt, eps_xsph, delta_coeff  # loop-local copies (see ParticlePasses._forces)
-            a0, a1 = self.fgrid.chunk_a0[t] & 0x3FFFFFFF, self.fgrid.chunk_a1[t]  # see the module's docstring
-            cc, span = self.fgrid.coord_of(self.fgrid.chunk_cell[t]), self.fgrid.chunk_span[t]
+            a0, a1, cc, span = self._lane_chunk(t)
             xa = self._lane_load_vec(a0, self.x)
             va = self._lane_load_vec(a0, self.v_n)  # v^{n+1}
             rho_a = self._lane_load(a0, self.rho)

@@ -155,6 +155,16 @@ def hydrostatic_density(y, depth_top, rho0, c0, g=G):
     return rho0 * (1.0 + p / B) ** (1.0 / GAMMA)
 
 
+def _water_in_tank(fluid, wall_x, wkind, depth_top, rho0, c0, g):
+    """The positions, kinds and densities of fluid and walls: the fluid at its hydrostatic density under a free
+    surface at depth_top, the walls at rho0 here (the Simulation sets theirs, physics.md 3.6)."""
+    x = np.concatenate([fluid, wall_x])
+    kind = np.concatenate([np.zeros(len(fluid), np.int8), wkind])
+    rho = np.full(len(x), rho0)
+    rho[: len(fluid)] = hydrostatic_density(fluid[:, 1], depth_top, rho0, c0, g)
+    return x, kind, rho
+
+
 def _tank_solids(dim, pad, length, height, width, across):
     """The solid regions of the tank's walls (Scene.solids): left, right, bed, and in 3D the two side walls."""
     boxes = [((-pad, -pad), (0.0, height)), ((length, -pad), (length + pad, height)),
@@ -246,10 +256,7 @@ def dam_break(dx: float = 0.004, h_factor: float = 1.3, dim: int = 2, column_wid
     wall_x, wkind = _box_tank(dim, dx, nl, tank_length, tank_height, width, across)
     H0 = ncol[1] * dx
     c0 = sound_speed(math.sqrt(2 * g * H0), H0, g) if c0 is None else c0  # U_max = sqrt(2 g H0), physics.md 3.2
-    x = np.concatenate([fluid, wall_x])
-    kind = np.concatenate([np.zeros(len(fluid), np.int8), wkind])
-    rho = np.full(len(x), rho0)
-    rho[: len(fluid)] = hydrostatic_density(fluid[:, 1], H0, rho0, c0, g)
+    x, kind, rho = _water_in_tank(fluid, wall_x, wkind, H0, rho0, c0, g)
     pad = nl * dx
     face = _far_face(tank_length, dx)
     lo = [-pad - dx, -pad - dx]
@@ -290,10 +297,7 @@ def tank_at_rest(dx: float = 0.004, h_factor: float = 1.3, dim: int = 2, depth: 
     height = 1.5 * depth
     wall_x, wkind = _box_tank(dim, dx, nl, length, height, width, "walls")
     c0 = sound_speed(0.0, depth, g) if c0 is None else c0
-    x = np.concatenate([fluid, wall_x])
-    kind = np.concatenate([np.zeros(len(fluid), np.int8), wkind])
-    rho = np.full(len(x), rho0)
-    rho[: len(fluid)] = hydrostatic_density(fluid[:, 1], depth, rho0, c0, g)
+    x, kind, rho = _water_in_tank(fluid, wall_x, wkind, depth, rho0, c0, g)
     pad = nl * dx
     face = _far_face(length, dx)
     lo, hi = [-pad - dx, -pad - dx], [length + pad + dx, height + depth]
