@@ -23,7 +23,7 @@ from .argbase import Parser, add_config_options, flag_overrides, parse_size  # n
 
 # name: (module, function, one line for --help)
 SUBCOMMANDS = {
-    "validate": ("app.validate", "main_validate",
+    "validate": ("app.validate_cli", "main_validate",
                  "the dam break against Martin & Moyce (1952): every method x dx, errors, plots, snapshot panels; "
                  "dambreak_pressure: the far wall's load against Buchner (2002)"),
     "compare": ("app.compare", "main_compare",

@@ -179,7 +179,7 @@ def test_a_short_validation_writes_the_table_and_the_plots(tmp_path):
     """H/10 (dx = 0.06 m, 200 fluid), sph, to t = 0.6 s (t* = 2.43): just past the first impact."""
     import csv
 
-    from app.validate import main_validate
+    from app.validate_cli import main_validate
     from app.validate_pressure import CSV_COLUMNS
     out = tmp_path / "vp"
     assert main_validate(["dambreak_pressure", "--methods", "sph", "--dx", "0.06", "--t-end", "0.6", "--out",
@@ -210,7 +210,7 @@ def test_a_short_validation_writes_the_table_and_the_plots(tmp_path):
 
 
 def test_bad_input_to_the_pressure_validation_is_one_line_and_exit_2(tmp_path, capsys):
-    from app.validate import main_validate
+    from app.validate_cli import main_validate
     out = str(tmp_path / "vp")
     for argv, needles in [(["--methods", "sph,sphx"], ("--methods", "sphx")),
                           (["--methods", "present+walls=adami"], ("--methods", "present+walls=adami")),

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from app.reference import load_front, load_height
-from app.validate import CSV_COLUMNS, main_validate, run_validation, sample_times, summarize
+from app.validate import CSV_COLUMNS, run_validation, sample_times, summarize
+from app.validate_cli import main_validate
 
 A, G = 0.146, 9.81
 T_SCALE = math.sqrt(2 * G / A)  # T = t T_SCALE
