@@ -364,7 +364,7 @@ class DivergenceFree:
             xs = ti.Vector.zero(float, self.dim)
             if ti.static(with_xsph):  # XSPH with the new velocity (physics.md 2)
                 s = self._pair_sums(self.x[a], va1, self.v_n, self.rho[a], 0.0, self.inv_rho[a], self.tau_r2[a],
-                                    0.0, 0.0, ti.Matrix.identity(float, self.dim), WITH_XSPH)
+                                    0.0, 0.0, ti.Matrix.identity(float, self.dim), WITH_XSPH, 0.0)
                 xs = eps_xsph * s["xs"]
             self.xs_n[a] = xs
             self.red[P_XSPH][None] += terms.power(m, xs, -gvec)

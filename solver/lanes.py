@@ -38,7 +38,7 @@ from . import parallel, scheme, terms, vec
 from .passes import (A_MAX, CHECKSUM, DE_PERIODIC, EXCHANGE_POWERS, FORCE_SLOTS, KICK_POWERS, NEXT_SLOTS, NU_MAX,
                      N_IN_WALL, N_OUT, ONE_PASS, ONLY_INVISCID, ONLY_VISCOUS, P_DELTA, P_PRES_IE, P_WALL_IE, P_XSPH,
                      RHO_COMP, RHO_ERR, UPDATE_POWERS, V_MAX, WALL_DEPTH, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_SPS,
-                     WITH_XSPH)
+                     WITH_STEP_CONTINUITY, WITH_XSPH)
 from .scene import WALL, WALL_SLIP
 from .terms import ETA2
 
@@ -240,11 +240,12 @@ class LanePasses:
         (a branch on it inside the neighbour loop stops the vectorisation: performance.md)."""
         self._forces_lanes_k(nu_m, div_v, delta_coeff, force_options | (WITH_SPS if use_sps else 0), stats)
 
-    def _update_lanes(self, dt, eps_xsph, delta_coeff, stats):
+    def _update_lanes(self, dt, eps_xsph, delta_coeff, stats, step_continuity=False):
         """_update over lanes (same arguments; the symplectic scheme's); XSPH and delta-SPH on or off become
         compile-time options."""
         self._update_lanes_k(dt, eps_xsph, delta_coeff,
-                             (WITH_XSPH if eps_xsph != 0.0 else 0) | (WITH_DELTA if delta_coeff != 0.0 else 0), stats)
+                             (WITH_XSPH if eps_xsph != 0.0 else 0) | (WITH_DELTA if delta_coeff != 0.0 else 0)
+                             | (WITH_STEP_CONTINUITY if step_continuity else 0), stats)
 
     @ti.func
     def _neighbour_v(self, gi: ti.template(), vel: ti.template(), b):
@@ -277,7 +278,7 @@ class LanePasses:
 
     @ti.func
     def _lane_sums(self, cc, span, xa: ti.template(), va: ti.template(), vel: ti.template(), rho_a, pa_r2, inv_rho_a,
-                   T: ti.template(), nu, dc, on: ti.template()):
+                   T: ti.template(), nu, dc, on: ti.template(), dt):
         """ParticlePasses._pair_sums over a chunk's lanes (the same terms, bits of on and order): the pair forces'
         sum ap (pressure + viscous) and the viscous part av alone (WITH_FORCES; the SPS stress, T = T_a/rho_a^2
         as rows of lane vectors, with WITH_SPS), D, D_diff, the fluid's share of ap and D, grad v (dim^2
@@ -307,12 +308,18 @@ class LanePasses:
                     if ti.static(gi == 1):  # no-slip walls: the ghost velocity; free-slip: left out (3.6)
                         noslip = ti.select(self.kind[b] == WALL, 1.0, 0.0)
                     v_ab = self._lane_v_ab(gi, va, dv, b)
+                    W_step = zero
+                    if ti.static(gi == 1 and (on & WITH_STEP_CONTINUITY)):  # W(r_ab + dt v_ab) (3.7)
+                        dv_c = self._lane_pressure_gradient(gi, dv, b)  # a smooth plane: the normal part
+                        d1 = [d[k] + dt * dv_c[k] for k in ti.static(range(dim))]
+                        W_step = K.w(ti.sqrt(vec.dot(d1, d1)) * ti.static(1.0 / self.h), self.w_norm)
                     pair = {"m": m_b, "m_ns": noslip * m_b, "V_ns": noslip * m_b * inv_rho_b, "V_b": m_b * inv_rho_b,
                             "pa_r2": pa_r2, "pb_r2": self.p_r2[b], "g_pressure": gp, "g_continuity": gp, "gW": g,
                             "r_ab": d, "W": K.w(q, self.w_norm), "r_dot_gW": F * r2, "inv_r2e": inv_r2e, "dv": dv,
                             "v_visc": v_ab, "v_ba": [-v_ab[k] for k in ti.static(range(dim))], "T_a": T,
                             "T_b": self.tau_r2[b], "nu": nu, "dc": dc, "inv_rho_sum": inv_rho_a + inv_rho_b,
-                            "rho_a": rho_a, "rho_b": self.rho[b], "rho_h": vec.dot(rho_h_grad, d)}
+                            "rho_a": rho_a, "rho_b": self.rho[b], "rho_h": vec.dot(rho_h_grad, d), "dt": dt,
+                            "W_step": W_step}
                     for term in ti.static(scheme.TERMS):  # the pair terms, declared once (solver/scheme.py)
                         if ti.static(term.on(on, gi == 0)):
                             self._lane_add(sums, term.into, term.value(pair))
@@ -345,15 +352,15 @@ class LanePasses:
         about 3 x slower; sph's one loop is faster than two: performance.md)."""
         if ti.static(force_options & (WITH_SPS | WITH_GRAD)):
             inviscid = self._lane_sums(cc, span, xa, va, self.v, rho_a, pa_r2, inv_rho_a, T, nu, dc,
-                                       WITH_FORCES | ONLY_INVISCID | force_options)
+                                       WITH_FORCES | ONLY_INVISCID | force_options, 0.0)
             viscous = self._lane_sums(cc, span, xa, va, self.v, rho_a, pa_r2, inv_rho_a, T, nu, dc,
-                                      WITH_FORCES | ONLY_VISCOUS | force_options)
+                                      WITH_FORCES | ONLY_VISCOUS | force_options, 0.0)
             return {"a_pair": self._plus(inviscid["a_pair"], viscous["av"]), "av": viscous["av"], "D": inviscid["D"],
                     "D_diff": inviscid["D_diff"], "ap_f": inviscid["ap_f"], "D_f": inviscid["D_f"], "G": viscous["G"],
                     "xs": inviscid["xs"]}
         else:
             return self._lane_sums(cc, span, xa, va, self.v, rho_a, pa_r2, inv_rho_a, T, nu, dc,
-                                   WITH_FORCES | force_options)
+                                   WITH_FORCES | force_options, 0.0)
 
     @ti.kernel
     def _forces_lanes_k(self, nu_m: float, div_v: ti.i32, delta_coeff: float,
@@ -444,7 +451,8 @@ class LanePasses:
             va = self._lane_load_vec(a0, self.v_n)  # v^{n+1}
             rho_a = self._lane_load(a0, self.rho)
             pa_r2 = self._lane_load(a0, self.p_r2)
-            s = self._lane_sums(cc, span, xa, va, self.v_n, rho_a, pa_r2, rho_a * 0.0, (), 0.0, dc, WITH_GRAD | on)
+            s = self._lane_sums(cc, span, xa, va, self.v_n, rho_a, pa_r2, rho_a * 0.0, (), 0.0, dc, WITH_GRAD | on,
+                                dt_)
             D, D_diff, D_f, G, xs = s["D"], s["D_diff"], s["D_f"], s["G"], s["xs"]
             rho1 = rho_a + dt_ * (D + D_diff)
             x_free = [xa[k] + dt_ * (va[k] + eps * xs[k]) for k in ti.static(range(dim))]

@@ -13,7 +13,7 @@ from .passes import (A_MAX, CHECKSUM, DE_PERIODIC, DISP2_MAX, EXCHANGE_POWERS, F
                      LEAPFROG_POWERS, NEXT_SLOTS, NU_MAX, N_IN_WALL, N_OUT, ONE_PASS, P_DELTA, P_DIVV, P_KGC, P_PRES,
                      P_PRES_IE, P_VISC, P_WALL, P_WALL_IE, P_XSPH, Q_DIVV, Q_KGC, Q_PRES, Q_VISC, Q_WALL, RHO_COMP,
                      RHO_ERR, R_DIVV, R_KGC, R_VISC, R_WALL, UPDATE_POWERS, V_MAX, WALL_DEPTH, WITH_DELTA, WITH_FORCES,
-                     WITH_GRAD, WITH_KGC, WITH_SPS, WITH_XSPH)
+                     WITH_GRAD, WITH_KGC, WITH_SPS, WITH_STEP_CONTINUITY, WITH_XSPH)
 from .scene import WALL, WALL_SLIP
 from .terms import ETA2
 
@@ -55,7 +55,8 @@ class ParticlePasses:
         return r_ab, r2, q, F, inv_r2e
 
     @ti.func
-    def _pair_sums(self, xa, va, vel: ti.template(), rho_a, pa_r2, inv_rho_a, Ta_r2, nu, dc, L_a, on: ti.template()):
+    def _pair_sums(self, xa, va, vel: ti.template(), rho_a, pa_r2, inv_rho_a, Ta_r2, nu, dc, L_a, on: ti.template(),
+                   dt):
         """Particle a's sums over its fluid and wall neighbours, the terms chosen at compile time by the bits of
         on: WITH_FORCES the pressure force ap and the viscous one av (laminar, + SPS where sps != 0; physics.md
         3.4); always the continuity rate D (3.3); WITH_GRAD grad v (3.5); WITH_XSPH the XSPH sum (2);
@@ -64,9 +65,9 @@ class ParticlePasses:
         ghost velocity, no-slip walls only (3.6), and a smooth plane's slip walls (slip_axis) with the normal part
         of grad W in pressure and continuity (terms.smooth_wall_gradient); WITH_KGC (with WITH_FORCES): the
         pressure force of fluid pairs with the corrected gradient of L_a and L_b, its part ak from the correction
-        (the audit's work), and the kernel moment A of the next step's L (4.5); continuity keeps grad W. Also the
-        fluid's share of ap and D (the rest is the walls'). Returns the sums by name: ap, av, D, D_diff, G, xs,
-        ap_f, D_f, A, ak."""
+        (the audit's work), and the kernel moment A of the next step's L (4.5); continuity keeps grad W.
+        WITH_STEP_CONTINUITY: the walls' continuity over the step dt's displacement (3.7). Also the fluid's share of
+        ap and D (the rest is the walls'). Returns the sums by name: ap, av, D, D_diff, G, xs, ap_f, D_f, A, ak."""
         # compile-time constants (ti.static): kernel-scope locals of a multi-loop kernel would be
         # global temporaries, re-read from memory in every pair (performance.md)
         support2 = ti.static((K.SUPPORT * self.h) ** 2)
@@ -86,7 +87,7 @@ class ParticlePasses:
                     r_ab, r2, q, F, inv_r2e = self._pair_geometry(grid, xa, b)
                     if tiny2 < r2 < support2:
                         pair = self._pair(gi, xa, va, vel, rho_a, pa_r2, inv_rho_a, Ta_r2, nu, dc, L_a, on, b, r_ab,
-                                          r2, q, F, inv_r2e)
+                                          r2, q, F, inv_r2e, dt)
                         for term in ti.static(scheme.TERMS):  # the pair terms, declared once (solver/scheme.py)
                             if ti.static(term.on(on, gi == 0)):
                                 if ti.static(gi == 1 and term.neighbours == "no-slip"):
@@ -101,25 +102,30 @@ class ParticlePasses:
 
     @ti.func
     def _pair(self, gi: ti.template(), xa, va, vel: ti.template(), rho_a, pa_r2, inv_rho_a, Ta_r2, nu, dc, L_a,
-              on: ti.template(), b, r_ab, r2, q, F, inv_r2e):
+              on: ti.template(), b, r_ab, r2, q, F, inv_r2e, dt):
         """The quantities of particle a and neighbour b (of grid gi) that the pair terms read (solver/scheme.py)."""
         m = ti.static(self.mass)
         gW = F * r_ab
         gP = gW  # the gradient of the pressure and continuity terms
+        dv = self._pair_dv(gi, va, vel, b)
+        dv_c = dv  # the relative velocity of continuity over the step: a smooth plane senses its normal part
         if ti.static(gi == 1 and self.slip_axis >= 0):
             if self.kind[b] == WALL_SLIP:  # a smooth plane wall: its normal part (3.6)
                 gP = terms.smooth_wall_gradient(gW, ti.static(self.slip_axis))
+                dv_c = terms.smooth_wall_gradient(dv, ti.static(self.slip_axis))
+        W_step = 0.0
+        if ti.static(gi == 1 and (on & WITH_STEP_CONTINUITY)):  # W(r_ab + dt v_ab) (3.7)
+            W_step = K.w((r_ab + dt * dv_c).norm() * ti.static(1.0 / self.h), self.w_norm)
         g_pressure, g_kgc_part = gP, gW * 0.0
         if ti.static((on & WITH_KGC) and gi == 0):  # fluid pairs; wall pairs keep grad W (4.5)
             gWc = terms.corrected_gradient(L_a, self.L[b], gW)
             g_pressure, g_kgc_part = gWc, gWc - gW
-        dv = self._pair_dv(gi, va, vel, b)
         return {"m": m, "m_ns": m, "V_ns": m * self.inv_rho[b], "V_b": m * self.inv_rho[b], "pa_r2": pa_r2,
                 "pb_r2": self.p_r2[b], "g_pressure": g_pressure, "g_kgc_part": g_kgc_part, "g_continuity": gP,
                 "gW": gW, "r_ab": r_ab, "W": K.w(q, self.w_norm), "r_dot_gW": F * r2, "inv_r2e": inv_r2e, "dv": dv,
                 "v_visc": self._pair_v_visc(gi, va, dv, b), "v_ba": -dv, "T_a": Ta_r2, "T_b": self.tau_r2[b],
                 "nu": nu, "dc": dc, "inv_rho_sum": inv_rho_a + self.inv_rho[b], "rho_a": rho_a, "rho_b": self.rho[b],
-                "rho_h": ti.Vector(self.rho_h_grad).dot(r_ab)}
+                "rho_h": ti.Vector(self.rho_h_grad).dot(r_ab), "dt": dt, "W_step": W_step}
 
     @ti.func
     def _pair_dv(self, gi: ti.template(), va, vel: ti.template(), b):
@@ -174,7 +180,7 @@ class ParticlePasses:
             nu, dv, dc = nu_m, div_v, delta_coeff
             va, inv_rho_a = self.v[a], self.inv_rho[a]
             s = self._pair_sums(self.x[a], va, self.v, self.rho[a], self.p_r2[a], inv_rho_a, self.tau_r2[a], nu, dc,
-                                self._correction_of(a, force_options), WITH_FORCES | force_options)
+                                self._correction_of(a, force_options), WITH_FORCES | force_options, 0.0)
             ap, av, D, D_diff, G, xs, ap_f, D_f = s["ap"], s["av"], s["D"], s["D_diff"], s["G"], s["xs"], s["ap_f"], s["D_f"]
             A, ak = s["A"], s["ak"]
             a_div = ti.Vector.zero(float, self.dim)
@@ -211,13 +217,14 @@ class ParticlePasses:
                     self.red[R_KGC][None] += terms.power(m, self.v_prev[a], ak)
         self._pack_stats(FORCE_SLOTS, stats)
 
-    def _update(self, dt, eps_xsph, delta_coeff, stats, verlet_euler=False):
+    def _update(self, dt, eps_xsph, delta_coeff, stats, verlet_euler=False, step_continuity=False):
         """_update_k; XSPH and delta-SPH on or off become its compile-time options (as in the lane pass).
         verlet_euler: the Verlet scheme's Euler step, a run-time flag, so that it shares the variant a load
-        compiles (grad v of a fresh scene) where XSPH and delta-SPH are off."""
+        compiles (grad v of a fresh scene) where XSPH and delta-SPH are off. step_continuity: the walls'
+        continuity over the step's displacement (WITH_STEP_CONTINUITY, the symplectic scheme's update)."""
         self._update_k(dt, eps_xsph, delta_coeff,
-                       WITH_GRAD | (WITH_XSPH if eps_xsph != 0.0 else 0) | (WITH_DELTA if delta_coeff != 0.0 else 0),
-                       1 if verlet_euler else 0, stats)
+                       WITH_GRAD | (WITH_XSPH if eps_xsph != 0.0 else 0) | (WITH_DELTA if delta_coeff != 0.0 else 0)
+                       | (WITH_STEP_CONTINUITY if step_continuity else 0), 1 if verlet_euler else 0, stats)
 
     @ti.kernel
     def _update_k(self, dt: float, eps_xsph: float, delta_coeff: float, on: ti.template(), verlet_euler: ti.i32,
@@ -237,7 +244,7 @@ class ParticlePasses:
             xa, rho_a, pa_r2 = self.x[a], self.rho[a], self.p_r2[a]
             va1 = self.v_n[a]
             s = self._pair_sums(xa, va1, self.v_n, rho_a, pa_r2, 0.0, self.tau_r2[a], 0.0, dc,
-                                ti.Matrix.identity(float, self.dim), on)
+                                ti.Matrix.identity(float, self.dim), on, dt_)
             D, D_diff, G, xs, D_f = s["D"], s["D_diff"], s["G"], s["xs"], s["D_f"]
             rho1 = rho_a + dt_ * (D + D_diff)
             self.drho[a] = D + D_diff  # the density rate applied (overwrites _forces' kinematic one)

@@ -13,6 +13,9 @@ WITH_FORCES, ONLY_INVISCID, ONLY_VISCOUS = 32, 64, 128
 # the pressure force of fluid pairs with the corrected kernel gradient (physics.md 4.5; the force pass over
 # particles only: with it on, a simulation with lanes runs the passes over particles)
 WITH_KGC = 256
+# the symplectic update's continuity of wall pairs over the step's displacement, m_b [W(r_ab + dt v_ab) - W(r_ab)] / dt
+# (physics.md 3.7): v_ab . grad W at r^n drifts a particle's density at every bounce on a wall
+WITH_STEP_CONTINUITY = 512
 
 # slots of the reduction vector `stats`:
 # the time step's maxima (force pass) and the divergence checks of the update

@@ -15,8 +15,11 @@ A pair is a dict of the quantities of particle a and neighbour b that the terms 
     rho_a, rho_b      densities                        rho_h         rho0 g . r_ab / c0^2 (Fourtakas et al. 2019)
     V_b, g_kgc_part   m_b / rho_b; the corrected gradient less grad W (fluid pairs with the kernel correction)
     v_ba              v_b - v_a of a fluid pair (XSPH)
+    dt, W_step        the step (the update pass; 0 elsewhere) and, of a wall pair with WITH_STEP_CONTINUITY,
+                      W(r_ab + dt v_ab), with v_ab's normal part for a smooth plane's slip wall (3.6)
 
-Neighbours: "fluid" (fluid pairs only), "no-slip" (fluid pairs and no-slip walls: the ghost velocity, 3.6), "all".
+Neighbours: "fluid" (fluid pairs only), "no-slip" (fluid pairs and no-slip walls: the ghost velocity, 3.6), "walls"
+(wall pairs only), "all".
 A term is `viscous` where the lane force pass sums it in its second loop (ONLY_VISCOUS, lanes.py).
 """
 from dataclasses import dataclass
@@ -24,7 +27,8 @@ from dataclasses import dataclass
 import taichi as ti
 
 from . import terms
-from .passes import ONLY_INVISCID, ONLY_VISCOUS, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_KGC, WITH_SPS, WITH_XSPH
+from .passes import (ONLY_INVISCID, ONLY_VISCOUS, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_KGC, WITH_SPS,
+                     WITH_STEP_CONTINUITY, WITH_XSPH)
 
 
 @ti.func
@@ -45,6 +49,11 @@ def _kernel_moment(p: ti.template()):
 @ti.func
 def _continuity(p: ti.template()):
     return terms.continuity(p["m"], p["dv"], p["g_continuity"])
+
+
+@ti.func
+def _continuity_over_step(p: ti.template()):
+    return terms.continuity_over_step(p["m"], p["W_step"], p["W"], p["dv"], p["g_continuity"], p["dt"])
 
 
 @ti.func
@@ -82,20 +91,25 @@ class PairTerm:
     viscous: bool  # the lane force pass's second loop
     value: object  # the ti.func that evaluates it on a pair (above)
     section: str  # physics.md
+    walls_off: int = 0  # left out of the wall pairs where the pass's bits include any of these
 
     def on(self, bits: int, fluid: bool) -> bool:
         """Whether a pass with option bits `bits` sums this term over fluid (or wall) neighbours; ONLY_INVISCID
         and ONLY_VISCOUS (the lane force pass's two loops) leave out the viscous or the inviscid terms."""
         left_out = ONLY_INVISCID if self.viscous else ONLY_VISCOUS
-        return ((bits & self.bits) == self.bits and not bits & left_out
-                and (fluid or self.neighbours != "fluid"))
+        if (bits & self.bits) != self.bits or bits & left_out:
+            return False
+        if fluid:
+            return self.neighbours != "walls"
+        return self.neighbours != "fluid" and not bits & self.walls_off
 
 
 TERMS = (
     PairTerm("pressure", "all", "force", WITH_FORCES, False, _pressure, "3.4"),
     PairTerm("pressure_correction", "fluid", "ak", WITH_FORCES | WITH_KGC, False, _pressure_correction, "4.5"),
     PairTerm("kernel_moment", "all", "A", WITH_FORCES | WITH_KGC, False, _kernel_moment, "4.5"),
-    PairTerm("continuity", "all", "D", 0, False, _continuity, "3.3"),
+    PairTerm("continuity", "all", "D", 0, False, _continuity, "3.3", walls_off=WITH_STEP_CONTINUITY),
+    PairTerm("continuity_over_step", "walls", "D", WITH_STEP_CONTINUITY, False, _continuity_over_step, "3.7"),
     PairTerm("laminar", "no-slip", "viscous", WITH_FORCES, True, _laminar, "3.4"),
     PairTerm("sps_stress", "all", "viscous", WITH_FORCES | WITH_SPS, True, _sps_stress, "3.4, 3.5"),
     PairTerm("velocity_gradient", "no-slip", "G", WITH_GRAD, True, _velocity_gradient, "3.5"),

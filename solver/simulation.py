@@ -269,13 +269,13 @@ class Simulation(ParticleState, WallPass, ParticlePasses, LanePasses, Divergence
             self._forces_family(nu_m, use_sps, div_v, delta_coeff, force_options, stats)
 
     def _update_pass(self, dt, eps_xsph, delta_coeff, stats):
-        """The update pass of the chosen family; with the kernel correction on, the one over particles (it needs
-        no L: continuity keeps grad W, physics.md 4.5)."""
+        """The update pass of the chosen family, with the walls' continuity over the step's displacement (3.7);
+        with the kernel correction on, the one over particles (it needs no L: continuity keeps grad W, 4.5)."""
         if self.params.kernel_correction:
-            self._update(dt, eps_xsph, delta_coeff, stats)
+            self._update(dt, eps_xsph, delta_coeff, stats, step_continuity=True)
             self._disp_measured = True
         else:
-            self._update_family(dt, eps_xsph, delta_coeff, stats)
+            self._update_family(dt, eps_xsph, delta_coeff, stats, step_continuity=True)
             self._disp_measured = self._update_family == self._update  # the lane update does not measure it
 
     def _ensure_correction(self):

@@ -22,6 +22,13 @@ def continuity(m_b, v_ab: ti.template(), gW: ti.template()):
 
 
 @ti.func
+def continuity_over_step(m_b, W_step, W_ab, v_ab: ti.template(), gW: ti.template(), dt):
+    """drho_a/dt += m_b [W(r_ab + dt v_ab) - W(r_ab)] / dt, the change of W over the step's displacement (physics.md
+    3.7: a wall pair under the symplectic scheme); m_b v_ab . grad_a W_ab (continuity) where dt = 0"""
+    return ti.select(dt > 0.0, m_b * (W_step - W_ab) / ti.max(dt, 1e-30), m_b * vec.dot(v_ab, gW))
+
+
+@ti.func
 def smooth_wall_gradient(gW: ti.template(), axis: ti.template()):
     """grad_a W_ab -> (grad_a W_ab . n) n, n = e_axis the normal of a smooth plane wall b: its pressure and
     continuity terms then push and sense normally only, and the wall's tangential stress is the wall

@@ -9,7 +9,7 @@ import pytest
 
 from solver import scheme, terms
 from solver.passes import (ONE_PASS, ONLY_INVISCID, ONLY_VISCOUS, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_KGC,
-                           WITH_SPS, WITH_XSPH)
+                           WITH_SPS, WITH_STEP_CONTINUITY, WITH_XSPH)
 
 ROOT = Path(__file__).resolve().parents[1]
 SECTIONS = set(re.findall(r"^#{2,3} (\d+(?:\.\d+)*)", (ROOT / "docs" / "physics.md").read_text(), re.M))
@@ -24,7 +24,7 @@ def test_each_term_names_its_formula_its_section_and_a_sum(term):
     for section in term.section.split(", "):
         assert section in SECTIONS, f"{term.name}: physics.md has no section {section}"
     assert term.into in SUMS
-    assert term.neighbours in ("fluid", "no-slip", "all")
+    assert term.neighbours in ("fluid", "no-slip", "walls", "all")
     assert len({t.name for t in scheme.TERMS}) == len(scheme.TERMS)
 
 
@@ -46,3 +46,8 @@ def test_the_force_pass_and_the_update_sum_the_terms_their_bits_choose():
     assert inviscid.isdisjoint(viscous) and inviscid | viscous == summed(everything)
     assert viscous == {"laminar", "sps_stress", "velocity_gradient"}
     assert summed(everything, fluid=False) == summed(everything) - {"xsph", "density_diffusion"}
+    # the symplectic update: wall pairs take continuity over the step's displacement instead (physics.md 3.7)
+    step = WITH_GRAD | WITH_STEP_CONTINUITY
+    assert summed(step) == {"continuity", "velocity_gradient"}
+    assert summed(step, fluid=False) == {"continuity_over_step", "velocity_gradient"}
+    assert "continuity_over_step" not in summed(everything, fluid=False)
