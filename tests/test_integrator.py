@@ -165,3 +165,42 @@ def test_verlet_with_delta_sph_damps_density_noise_like_symplectic():
         err[integrator] = np.abs(sim.snapshot().rho / 1000.0 - 1).max()
     assert err["verlet"] < 2e-4 and err["symplectic"] < 2e-4
     assert abs(err["verlet"] / err["symplectic"] - 1) < 0.2
+
+
+def _drop_on_the_bed(dt_fixed, t_end):
+    """One fluid particle of the tank at rest (7.3 mm, summation walls, sph at water's viscosity, symplectic),
+    dropped from 6.5 dx onto the bed; its (y, v_y, rho) every 1.2 ms and the run."""
+    import dataclasses
+    dx = 0.0073
+    sc = scene.tank_at_rest(dx, walls="summation")
+    f, w = np.where(sc.kind == 0)[0], np.where(sc.kind != 0)[0]
+    a = f[np.argmin(np.abs(sc.x[f, 0] - sc.info["tank_length"] / 2) + np.abs(sc.x[f, 1] - 6.5 * dx))]
+    keep = np.concatenate([[a], w])
+    sc = dataclasses.replace(sc, x=sc.x[keep].copy(), v=np.zeros_like(sc.x[keep]), rho=np.full(len(keep), sc.rho0),
+                             kind=sc.kind[keep])
+    sim = Simulation(sc, Params(method="sph", visc_mult=1.0, integrator="symplectic", dt_fixed=dt_fixed))
+    rows = []
+    for k in range(1, int(round(t_end / 0.0012)) + 1):
+        sim.advance_to(0.0012 * k)
+        s = sim.snapshot()
+        rows.append((s.x[s.fluid][0, 1] / dx, s.v[s.fluid][0, 1], s.rho[s.fluid][0] / sc.rho0))
+    return np.array(rows), sim
+
+
+@pytest.mark.slow
+def test_a_particle_bouncing_on_a_wall_keeps_its_density_and_energy_under_symplectic_euler():
+    """The symplectic update takes a wall pair's continuity as the kernel's change over the step's displacement
+    (physics.md 3.7). With m v_ab . grad W at r^n instead, the particle's density fell at every bounce (0.9979,
+    0.9959, 0.9937, 0.9916 rho0 at the first four apexes, first order in dt) and the run lost energy, booked as
+    the walls' work (-14 % of E0 in 2 s). Measured now: rho0 at every apex, the apex at 6.50 dx, the walls' work
+    -2e-5 of E0."""
+    rows, sim = _drop_on_the_bed(1.2e-4, 0.8)
+    y, vy, rho = rows.T
+    apex = np.where((vy[:-1] > 0) & (vy[1:] <= 0))[0]
+    assert len(apex) >= 3  # it bounced
+    assert np.abs(rho[apex] - 1.0).max() < 5e-4
+    assert np.abs(y[apex] - 6.5).max() < 0.05
+    e = sim.energy()
+    assert abs(e["works"]["walls"]) < 1e-3 * abs(e["total_0"])
+    assert abs(e["total"] - e["total_0"]) < 2e-3 * abs(e["total_0"])
+    assert abs(e["closure"]) < 1e-3 * abs(e["total_0"])
