@@ -26,8 +26,8 @@ dt_{n-1} + dt_n for a Verlet step, whose two interleaved chains alternate):
 `lost` is booked where a particle leaves (Simulation._take_out_lost).
 """
 from .passes import (DE_PERIODIC, DE_STORED, DE_STORED_XSPH, P_DELTA, P_DIVV, P_KGC, P_PRES, P_PRES_IE, P_VISC, P_WALL,
-                     P_WALL_IE, P_XSPH, Q_DIVV, Q_KGC, Q_PRES, Q_VISC, Q_WALL, R_DIVV, R_KGC, R_VISC, R_WALL,
-                     booked_work)
+                     P_WALL_IE, P_XSPH, P_XSPH_CONTACT, Q_DIVV, Q_KGC, Q_PRES, Q_VISC, Q_WALL, R_DIVV, R_KGC, R_VISC,
+                     R_WALL, booked_work)
 
 # the energy audit's works (physics.md 3.4.2); wall_stress: the log-law bed's (solver/wall_function.py)
 # integrator: the time integrator's share of the pressure-continuity exchange between fluid particles (WCSPH), or
@@ -60,11 +60,13 @@ class EnergyAudit:
         w = self.works
         w["viscous"] += kick[0]
         w["div_v"] += kick[1]
-        w["walls"] += kick[2] + weight * float(stats[P_WALL_IE]) + de_stored
+        # the XSPH displacement's share of the faces' contact potential: XSPH's work, not the walls' (3.6)
+        xsph_contact = dt * float(stats[P_XSPH_CONTACT]) if xsph_on else 0.0
+        w["walls"] += kick[2] + weight * float(stats[P_WALL_IE]) + de_stored - xsph_contact
         w["delta_sph"] += weight * float(stats[P_DELTA])
         if kernel_correction:
             w["kernel_correction"] += kick[3]
-        w["xsph"] += dt * float(stats[P_XSPH]) + de_stored_xsph  # the positions move by dt
+        w["xsph"] += dt * float(stats[P_XSPH]) + de_stored_xsph + xsph_contact  # the positions move by dt
         if symplectic:  # its kick's exchange between fluid particles (the update pass)
             w["integrator"] += booked_work(dt, False, float(stats[P_PRES]), 0.0, float(stats[Q_PRES])) \
                 + dt * float(stats[P_PRES_IE])
@@ -79,8 +81,9 @@ class EnergyAudit:
         w = self.works
         w["viscous"] += kick[0]
         w["div_v"] += kick[1]
-        w["walls"] += kick[2]
-        w["xsph"] += dt * float(stats[P_XSPH]) if xsph_on else 0.0
+        xsph_contact = dt * float(stats[P_XSPH_CONTACT]) if xsph_on else 0.0  # as in book
+        w["walls"] += kick[2] - xsph_contact
+        w["xsph"] += (dt * float(stats[P_XSPH]) + xsph_contact) if xsph_on else 0.0
         w["projection"] += projection
         w["integrator"] += gravity
         if wall_fn is not None:

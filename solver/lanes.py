@@ -37,6 +37,7 @@ from . import kernel as K
 from . import parallel, scheme, terms, vec
 from .passes import (A_MAX, CHECKSUM, DE_PERIODIC, EXCHANGE_POWERS, FORCE_SLOTS, KICK_POWERS, NEXT_SLOTS, NU_MAX,
                      N_IN_WALL, N_OUT, ONE_PASS, ONLY_INVISCID, ONLY_VISCOUS, P_DELTA, P_PRES_IE, P_WALL_IE, P_XSPH,
+                     P_XSPH_CONTACT,
                      RHO_COMP, RHO_ERR, UPDATE_POWERS, V_MAX, WALL_DEPTH, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_SPS,
                      WITH_STEP_CONTINUITY, WITH_XSPH)
 from .scene import WALL, WALL_SLIP
@@ -477,6 +478,10 @@ class LanePasses:
             self.red[P_PRES_IE][None] += self._own_sum(own, terms.internal_energy_rate(m_b, pm_r2, D_f))
             if ti.static(on & WITH_XSPH):
                 self.red[P_XSPH][None] += self._own_sum(own, self._xsph_power(eps, xs))
+                if ti.static(self.contact_k > 0.0):  # against the faces' contact potential (P_XSPH_CONTACT)
+                    a_c = self._wall_contact(xa)
+                    self.red[P_XSPH_CONTACT][None] += self._own_sum(own, terms.power(
+                        m_b, [eps * xs[k] for k in ti.static(range(dim))], [-a_c[k] for k in ti.static(range(dim))]))
             for k in ti.static(range(dim)):  # the wraps' potential, as ParticlePasses._wrap_booked
                 if ti.static(self.fgrid.periodic[k] and self.body[k] != 0.0):
                     wrap = x1[k] - x_free[k]

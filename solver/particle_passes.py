@@ -11,9 +11,9 @@ from . import eos, parallel, scheme, terms, vec, walls
 from . import kernel as K
 from .passes import (A_MAX, CHECKSUM, DE_PERIODIC, DISP2_MAX, EXCHANGE_POWERS, FORCE_SLOTS, KICK_POWERS,
                      LEAPFROG_POWERS, NEXT_SLOTS, NU_MAX, N_IN_WALL, N_OUT, ONE_PASS, P_DELTA, P_DIVV, P_KGC, P_PRES,
-                     P_PRES_IE, P_VISC, P_WALL, P_WALL_IE, P_XSPH, Q_DIVV, Q_KGC, Q_PRES, Q_VISC, Q_WALL, RHO_COMP,
-                     RHO_ERR, R_DIVV, R_KGC, R_VISC, R_WALL, UPDATE_POWERS, V_MAX, WALL_DEPTH, WITH_DELTA, WITH_FORCES,
-                     WITH_GRAD, WITH_KGC, WITH_SPS, WITH_STEP_CONTINUITY, WITH_XSPH)
+                     P_PRES_IE, P_VISC, P_WALL, P_WALL_IE, P_XSPH, P_XSPH_CONTACT, Q_DIVV, Q_KGC, Q_PRES, Q_VISC, Q_WALL,
+                     RHO_COMP, RHO_ERR, R_DIVV, R_KGC, R_VISC, R_WALL, UPDATE_POWERS, V_MAX, WALL_DEPTH, WITH_DELTA,
+                     WITH_FORCES, WITH_GRAD, WITH_KGC, WITH_SPS, WITH_STEP_CONTINUITY, WITH_XSPH)
 from .scene import WALL, WALL_SLIP
 from .terms import ETA2
 
@@ -266,6 +266,8 @@ class ParticlePasses:
             if verlet_euler == 0:
                 self.red[P_PRES_IE][None] += terms.internal_energy_rate(m, pm_r2, D_f)
             self.red[P_XSPH][None] += terms.power(m, eps * xs, -ti.Vector(self.body))
+            if ti.static(self.contact_k > 0.0 and (on & WITH_XSPH)):
+                self.red[P_XSPH_CONTACT][None] += terms.power(m, eps * xs, -self._wall_contact(xa))
         self._pack_stats(NEXT_SLOTS + KICK_POWERS + UPDATE_POWERS + EXCHANGE_POWERS, stats)
 
     @ti.func
@@ -347,6 +349,9 @@ class ParticlePasses:
                 self.red[P_WALL_IE][None] += terms.internal_energy_rate(m, pa_r2, self.drho_wall[a])
                 self.red[P_DELTA][None] += terms.internal_energy_rate(m, pa_r2, D_diff)
                 self.red[P_XSPH][None] += terms.power(m, eps * xs, -ti.Vector(self.body))
+                if ti.static(self.contact_k > 0.0):
+                    if eps != 0.0:
+                        self.red[P_XSPH_CONTACT][None] += terms.power(m, eps * xs, -self._wall_contact(self.x[a]))
         self._pack_stats(NEXT_SLOTS + KICK_POWERS + LEAPFROG_POWERS + UPDATE_POWERS, stats)
 
     @ti.func

@@ -51,7 +51,11 @@ P_PRES, Q_PRES, P_PRES_IE = 29, 30, 31
 # the potential energy -m g . r that the positions' wrap across a periodic face drops [J] (the update passes, the
 # Verlet advance, DFSPH's drift): the body force's work along a periodic axis, booked as the work `periodic`
 DE_PERIODIC = 32
-N_STATS = 33
+# m eps x^ . (-a_c) of the XSPH displacement against the faces' contact potential (physics.md 3.6): what it moves the
+# fluid into the potential by, booked as XSPH's work and taken from the walls' (the updates, the Verlet advance,
+# DFSPH's drift)
+P_XSPH_CONTACT = 33
+N_STATS = 34
 # the reductions of the checks of step n+1 (update)
 NEXT_SLOTS = (RHO_ERR, CHECKSUM, N_OUT, N_IN_WALL, WALL_DEPTH, RHO_COMP, DISP2_MAX)
 # the reductions a force pass writes: the time step's maxima, and the kernel correction's powers
@@ -61,7 +65,7 @@ FORCE_SLOTS = (A_MAX, V_MAX, NU_MAX, P_KGC, Q_KGC, R_KGC)
 KICK_POWERS = (P_VISC, Q_VISC, P_DIVV, Q_DIVV, P_WALL, Q_WALL)
 LEAPFROG_POWERS = (R_VISC, R_DIVV, R_WALL)
 # the density-rate and XSPH powers of the update (symplectic) or of the Verlet advance, and the wraps' potential
-UPDATE_POWERS = (P_WALL_IE, P_DELTA, P_XSPH, DE_PERIODIC)
+UPDATE_POWERS = (P_WALL_IE, P_DELTA, P_XSPH, DE_PERIODIC, P_XSPH_CONTACT)
 # symplectic Euler's exchange (the update pass; left at 0 on the Verlet scheme's Euler steps)
 EXCHANGE_POWERS = (P_PRES, Q_PRES, P_PRES_IE)
 
