@@ -75,18 +75,21 @@ def test_the_tank_at_rest_budget_closes(walls):
 
 @pytest.mark.slow
 def test_summation_walls_book_the_xsph_displacement_as_xsph_work():
-    """xsph with summation walls, the dam break at 7.3 mm to 1 s: the walls' stored energy that the XSPH
-    displacement's part of the wall density rate causes is XSPH's work (physics.md 3.4.2, 3.6), so the walls'
-    work stays below 0.5 % of E0 (measured 0.33 %; split by the ratio of the rates, as for dbc, it read 2.7 %
-    and XSPH's -1.2 %), and moving it between the two leaves the closure as it is."""
+    """xsph with summation walls, the dam break at 7.3 mm to 1 s: what the XSPH displacement does through the
+    walls is XSPH's work (physics.md 3.4.2, 3.6), both the walls' stored energy that its part of the wall density
+    rate causes and the faces' contact potential it moves the fluid into. The walls' work stays below 0.1 % of E0
+    (measured +0.009 %; with the contact potential's share booked as the walls' it read +0.32 %, and with the
+    stored energy split by the ratio of the rates, as for dbc, 2.7 %), XSPH's is positive (1.36 %), and moving
+    work between the two leaves the closure as it is (-0.333 % of E0 either way)."""
     sim = Simulation(scene.dam_break(0.0073, walls="summation"), Params(method="xsph"))
     E0 = sim.energy()["total_0"]
     walls = []
     for k in range(1, 21):
         sim.advance_to(0.05 * k)
         walls.append(sim.energy()["works"]["walls"])
-    assert max(walls) < 0.005 * E0
+    assert max(walls) < 0.001 * E0
     assert sim.energy()["works"]["xsph"] > 0.0
+    assert abs(sim.energy()["closure"]) < 0.005 * E0
 
 
 def sph_dam_break_without_diffusion(integrator):
