@@ -22,7 +22,7 @@ physics:
   delta_sph: null        # delta-SPH density diffusion (physics.md 4.2); null: the method's default (present 0.1, sph and xsph 0); 0: the paper's verbatim equations
   integrator: verlet     # physics.md 3.7: verlet (one pair pass a step) or symplectic (two)
   pressure: wcsph        # physics.md 3.10: wcsph (the equation of state) or dfsph (divergence-free SPH)
-  dfsph_density_error: 0.01     # dfsph: the density solve's tolerance [%]
+  dfsph_density_error: 0.05     # dfsph: the density solve's tolerance [%]; SPlisHSPlasH's dam-break scene (physics.md 3.10)
   dfsph_divergence_error: 0.1   # dfsph: the divergence solve's tolerance [%]
   dfsph_max_iterations: 100     # dfsph: the iteration cap of each solve
   dfsph_cfl: 0.4                # dfsph: dt = dfsph_cfl h / max |v|
