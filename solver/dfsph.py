@@ -35,8 +35,7 @@ from . import backend, eos, terms
 from . import kernel as K
 from .errors import DivergenceError
 from .params import CFL_FORCE, CFL_VISCOUS
-from .passes import (A_MAX, DISP2_MAX, KICK_POWERS, NEXT_SLOTS, NU_MAX, P_XSPH, P_XSPH_CONTACT, UPDATE_POWERS, V_MAX,
-                     WITH_XSPH)
+from .passes import A_MAX, DISP2_MAX, KICK_POWERS, NEXT_SLOTS, NU_MAX, UPDATE_POWERS, V_MAX, WITH_XSPH
 from .scene import WALL_SLIP
 
 # the longest step [s]: on the tank at rest (8 mm, sph, 1 s) the density solve reaches its 100-iteration cap at 5 ms
@@ -368,9 +367,7 @@ class DivergenceFree:
                                     0.0, 0.0, ti.Matrix.identity(float, self.dim), WITH_XSPH, 0.0)
                 xs = eps_xsph * s["xs"]
             self.xs_n[a] = xs
-            self.red[P_XSPH][None] += terms.power(m, xs, -gvec)
-            if ti.static(self.contact_k > 0.0 and with_xsph):  # against the faces' contact potential (3.6)
-                self.red[P_XSPH_CONTACT][None] += terms.power(m, xs, -self._wall_contact(self.x[a]))
+            self._book_xsph(xs, self.x[a], with_xsph, 1)
             self.df_kd_n[a], self.df_kv_n[a], self.df_pbar_n[a] = self.df_kd[a], self.df_kv[a], self.df_pbar[a]
             # the summation density of a splash is low by its missing neighbours, not by any expansion: the
             # divergence check sees the compression only

@@ -265,9 +265,7 @@ class ParticlePasses:
             self.red[P_DELTA][None] += terms.internal_energy_rate(m, pm_r2, D_diff)
             if verlet_euler == 0:
                 self.red[P_PRES_IE][None] += terms.internal_energy_rate(m, pm_r2, D_f)
-            self.red[P_XSPH][None] += terms.power(m, eps * xs, -ti.Vector(self.body))
-            if ti.static(self.contact_k > 0.0 and (on & WITH_XSPH)):
-                self.red[P_XSPH_CONTACT][None] += terms.power(m, eps * xs, -self._wall_contact(xa))
+            self._book_xsph(eps * xs, xa, on & WITH_XSPH, 1)
         self._pack_stats(NEXT_SLOTS + KICK_POWERS + UPDATE_POWERS + EXCHANGE_POWERS, stats)
 
     @ti.func
@@ -348,11 +346,19 @@ class ParticlePasses:
                 pa_r2 = self.p_r2[a]
                 self.red[P_WALL_IE][None] += terms.internal_energy_rate(m, pa_r2, self.drho_wall[a])
                 self.red[P_DELTA][None] += terms.internal_energy_rate(m, pa_r2, D_diff)
-                self.red[P_XSPH][None] += terms.power(m, eps * xs, -ti.Vector(self.body))
-                if ti.static(self.contact_k > 0.0):
-                    if eps != 0.0:
-                        self.red[P_XSPH_CONTACT][None] += terms.power(m, eps * xs, -self._wall_contact(self.x[a]))
+                self._book_xsph(eps * xs, self.x[a], True, eps != 0.0)
         self._pack_stats(NEXT_SLOTS + KICK_POWERS + LEAPFROG_POWERS + UPDATE_POWERS, stats)
+
+    @ti.func
+    def _book_xsph(self, exs, x, contact: ti.template(), moved):
+        """XSPH's work (physics.md 3.4.2) of a particle at x displaced by eps x^ = exs: m exs . (-g), and where the
+        faces' contact potential acts (`contact` at compile time, `moved` != 0 at run time) m exs . (-a_c(x)), what
+        the displacement moves the fluid into that potential by (P_XSPH_CONTACT, 3.6)."""
+        m = ti.static(self.mass)
+        self.red[P_XSPH][None] += terms.power(m, exs, -ti.Vector(self.body))
+        if ti.static(self.contact_k > 0.0 and contact):
+            if moved != 0:
+                self.red[P_XSPH_CONTACT][None] += terms.power(m, exs, -self._wall_contact(x))
 
     @ti.func
     def _reset_next_checks(self):
