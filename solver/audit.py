@@ -57,35 +57,40 @@ class EnergyAudit:
         symplectic: the step was symplectic Euler, whose kick's exchange error is the work 'integrator'."""
         de_stored = float(stats[DE_STORED])
         de_stored_xsph = float(stats[DE_STORED_XSPH]) if xsph_on else 0.0
+        self._book_shared(stats, kick, dt, xsph_on, (weight * float(stats[P_WALL_IE]), de_stored), de_stored_xsph)
         w = self.works
-        w["viscous"] += kick[0]
-        w["div_v"] += kick[1]
-        # the XSPH displacement's share of the faces' contact potential: XSPH's work, not the walls' (3.6)
-        xsph_contact = dt * float(stats[P_XSPH_CONTACT]) if xsph_on else 0.0
-        w["walls"] += kick[2] + weight * float(stats[P_WALL_IE]) + de_stored - xsph_contact
         w["delta_sph"] += weight * float(stats[P_DELTA])
         if kernel_correction:
             w["kernel_correction"] += kick[3]
-        w["xsph"] += dt * float(stats[P_XSPH]) + de_stored_xsph + xsph_contact  # the positions move by dt
         if symplectic:  # its kick's exchange between fluid particles (the update pass)
             w["integrator"] += booked_work(dt, False, float(stats[P_PRES]), 0.0, float(stats[Q_PRES])) \
                 + dt * float(stats[P_PRES_IE])
         if wall_fn is not None:
             w["wall_stress"] += wall_fn.work(weight, leapfrog)
-        w["periodic"] += float(stats[DE_PERIODIC])
 
     def book_dfsph(self, stats, kick: tuple, dt: float, projection: float, gravity: float, xsph_on: bool,
                    wall_fn=None) -> None:
         """A DFSPH step's works (physics.md 3.10): the kick's terms (booked at v^n + dt a / 2 by the drift), the
         pressure solves' work, the gravity mismatch of the drift as the integrator's, XSPH's potential energy."""
+        self._book_shared(stats, kick, dt, xsph_on, (), 0.0)
         w = self.works
-        w["viscous"] += kick[0]
-        w["div_v"] += kick[1]
-        xsph_contact = dt * float(stats[P_XSPH_CONTACT]) if xsph_on else 0.0  # as in book
-        w["walls"] += kick[2] - xsph_contact
-        w["xsph"] += (dt * float(stats[P_XSPH]) + xsph_contact) if xsph_on else 0.0
         w["projection"] += projection
         w["integrator"] += gravity
         if wall_fn is not None:
             w["wall_stress"] += wall_fn.work(dt, False)
+
+    def _book_shared(self, stats, kick: tuple, dt: float, xsph_on: bool, walls_rest: tuple, xsph_rest: float):
+        """What both schemes book alike: viscous and div_v from the kick; the walls' kick with walls_rest (their
+        share of the internal energy, the energy they store); XSPH's potential energy over the positions' move by
+        dt with xsph_rest (the dbc walls' stored energy it causes); the wraps' potential. The XSPH displacement's
+        share of the faces' contact potential is XSPH's work, not the walls' (physics.md 3.6)."""
+        w = self.works
+        w["viscous"] += kick[0]
+        w["div_v"] += kick[1]
+        xsph_contact = dt * float(stats[P_XSPH_CONTACT]) if xsph_on else 0.0
+        walls = kick[2]
+        for part in walls_rest:
+            walls += part
+        w["walls"] += walls - xsph_contact
+        w["xsph"] += (dt * float(stats[P_XSPH]) + xsph_rest + xsph_contact) if xsph_on else 0.0
         w["periodic"] += float(stats[DE_PERIODIC])
