@@ -24,7 +24,9 @@ and the cost per phase (prepass, forces, update, sort, rendering) at one size.
 
 speed and accuracy chart each pressure solver of --pressure (default both, physics.md 3.10): DFSPH's cells take a
 quarter of the steps (each is several WCSPH steps' cost and covers about 16 times their simulated time), and
-wall seconds per simulated second is the figure that compares the two.
+wall seconds per simulated second is the figure that compares the two. A DFSPH speed cell runs with the DFSPH keys
+of the preset a user runs its scene with (dambreak's density error of 0.05 % in 2D, dambreak3d's 0.01 % in 3D);
+its name and its row carry that tolerance.
 
 overhead: the fixed cost of a step (kernel launches, syncs, Python), the intercept of the step time of sph
 on the dam break at 50, 200 and 800 fluid particles (the default Verlet scheme), as
@@ -54,7 +56,7 @@ from .outdir import OutputFolder, subfolder
 
 SPEED_COLUMNS = ["dim", "method", "pressure", "integrator", "n_fluid", "n_total", "steps", "wall_s", "particle_steps_per_s",
                  "wall_s_per_sim_s", "developed", "threads", "repeats", "particle_steps_per_s_min",
-                 "particle_steps_per_s_max", "probe_ms"]
+                 "particle_steps_per_s_max", "probe_ms", "dfsph_density_error"]
 ACCURACY_COLUMNS = ["method", "pressure", "dx", "n_fluid", "status", "t_end", "wall_s", "steps", "rms_Z", "shift_T",
                     "rms_Z_shifted", "rms_H"]
 STABILITY_COLUMNS = ["method", "delta_sph", "visc_mult", "dx", "n_fluid", "status", "t_reached", "reason",
@@ -175,15 +177,31 @@ def _scene_3d(n_target: int):
     return scene.dam_break(float(dx), dim=3, width_particles=across, across="periodic")
 
 
-def _pressure_tag(pressure: str) -> str:
-    """A cell name's suffix: WCSPH's cells keep the names they had before the pressure solver was a choice."""
-    return "" if pressure == "wcsph" else f"_{pressure}"
+# the DFSPH solves' keys that a speed cell takes from the dam-break preset of its dimension (physics.md 3.10)
+DFSPH_KEYS = ("dfsph_density_error", "dfsph_divergence_error", "dfsph_max_iterations", "dfsph_cfl")
+
+
+def _dfsph_keys(dim: int) -> dict:
+    """The DFSPH keys of the preset a user runs the scene with: dambreak's in 2D (a density error of 0.05 %,
+    SPlisHSPlasH's dam-break scene), dambreak3d's in 3D (0.01 %), not the schema's defaults."""
+    from . import config
+    phys = config.resolve("dambreak" if dim == 2 else "dambreak3d")["physics"]
+    return {k: phys[k] for k in DFSPH_KEYS}
+
+
+def _pressure_tag(pressure: str, dim: int = 2) -> str:
+    """A cell name's suffix: WCSPH's cells keep the names they had before the pressure solver was a choice;
+    DFSPH's carry the density error they ran with (cells at another tolerance are not reused)."""
+    if pressure == "wcsph":
+        return ""
+    return f"_{pressure}{_dfsph_keys(dim)['dfsph_density_error']:g}"
 
 
 def _measure(sc, method, steps, warmup, developed, threads, profile=False, integrator="symplectic",
              repeats: int = 1, pressure: str = "wcsph") -> dict:
     from solver import Params, Simulation
-    sim = Simulation(sc, Params(method=method, integrator=integrator, pressure=pressure))
+    solver_keys = _dfsph_keys(sc.dim) if pressure == "dfsph" else {}
+    sim = Simulation(sc, Params(method=method, integrator=integrator, pressure=pressure, **solver_keys))
     if pressure == "dfsph":
         steps = max(5, steps // DFSPH_STEP_SHARE)
     sim.profile = profile
@@ -210,7 +228,7 @@ def _measure(sc, method, steps, warmup, developed, threads, profile=False, integ
     return {"dim": sc.dim, "method": method, "pressure": pressure, "integrator": integrator, "n_fluid": sc.n_fluid, "n_total": sc.n, "steps": steps,
             "wall_s": wall, "particle_steps_per_s": sc.n_fluid * steps / wall,
             "wall_s_per_sim_s": wall / spans[k], "first_step_s": first, "developed": developed,
-            "threads": threads, "repeats": repeats,
+            "threads": threads, "repeats": repeats, "dfsph_density_error": solver_keys.get("dfsph_density_error"),
             "particle_steps_per_s_runs": [sc.n_fluid * steps / w for w in walls],
             "particle_steps_per_s_min": sc.n_fluid * steps / max(walls),
             "particle_steps_per_s_max": sc.n_fluid * steps / min(walls),
@@ -281,7 +299,7 @@ def bench_speed(out: Path, quick: bool, methods, threads, fresh: bool, quiet: bo
         sc = _scene_3d(n3)
         for m in methods:
             for pr in pressures:
-                name = f"speed_3d_{sc.n_fluid}_{m}_t{threads}{tag}{_pressure_tag(pr)}"
+                name = f"speed_3d_{sc.n_fluid}_{m}_t{threads}{tag}{_pressure_tag(pr, 3)}"
                 steps = max(5, int(1.5e6 / sc.n_fluid))
                 rec = cells.get(name) or cells.put(name, _measure(sc, m, steps, 20, False, threads,
                                                                    integrator=integrator, repeats=REPEATS,

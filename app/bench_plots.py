@@ -36,7 +36,8 @@ def speed(path, rows, phases):
                 if not rr:
                     continue
                 n = [r["n_fluid"] for r in rr]
-                label = f"{m} {dim}D" + ("" if pr == "wcsph" else f" {pr}")
+                err = rr[0].get("dfsph_density_error")
+                label = f"{m} {dim}D" + ("" if pr == "wcsph" else f" {pr}" + (f" {err:g} %" if err else ""))
                 fmt = style if pr == "wcsph" else style[0] + ":"
                 ax1.loglog(n, [r["particle_steps_per_s"] for r in rr], fmt, color=colours[m], label=label, **kw)
                 ax2.loglog(n, [r["wall_s_per_sim_s"] for r in rr], fmt, color=colours[m], label=label, **kw)

@@ -50,6 +50,10 @@ def test_quick_speed_bench(tmp_path):
     assert all(float(r["particle_steps_per_s"]) > 0 for r in rows)  # a rate, not a speed test
     dt = {r["pressure"]: float(r["wall_s"]) / float(r["wall_s_per_sim_s"]) / int(r["steps"]) for r in rows}
     assert dt["dfsph"] > 5 * dt["wcsph"]  # the simulated time a step covers (the wall seconds cancel)
+    # DFSPH runs at the dambreak preset's tolerance (0.05 %), not the schema's default (0.01 %)
+    err = {r["pressure"]: r["dfsph_density_error"] for r in rows}
+    assert err == {"wcsph": "", "dfsph": "0.05"}
+    assert any(p.name.endswith("_dfsph0.05.json") for p in (out / "cells").iterdir())
     assert (out / "speed.png").stat().st_size > 5000
     # the one-pass Verlet scheme: its own cells and rows beside the symplectic ones
     assert bench.main_bench(["speed", "--quick", "--out", str(out), "--quiet", "--integrator", "verlet",
