@@ -87,6 +87,7 @@ class DivergenceFree:
         self.df_max_nb = MAX_NEIGHBOURS[self.dim]
         # compile-time: a solve as one serial task (DF_SERIAL_MAX_PAIRS; never on a GPU)
         self.df_serial = self.arch == "cpu" and self.nf * self.df_max_nb // 2 <= DF_SERIAL_MAX_PAIRS
+        self.df_serial_lists = self.df_serial and self.workers == 1
         # compile-time: a full lattice's sum_f V^2 |grad W|^2 (the fluid's diagonal in the bulk): a particle's
         # Jacobi step takes at most the half of it, a half space's (_df_factors)
         self.df_sq_half = 0.5 * K.lattice_gradient_square(self.dim, float(self.scene.dx), self.h)
@@ -153,7 +154,7 @@ class DivergenceFree:
         V = ti.static(self.mass / self.rho0)
         support2, tiny2 = ti.static((K.SUPPORT * self.h) ** 2), ti.static(1e-12 * self.h * self.h)
         self.df_overflow[None] = 0
-        ti.loop_config(serialize=self.df_serial)
+        ti.loop_config(serialize=self.df_serial_lists)  # parallel on 2+ threads (performance.md)
         for a in range(self.fgrid.n_active[None]):
             xa = self.x[a]
             self.df_nbn[a] = 0

@@ -179,8 +179,8 @@ class Simulation(ParticleState, WallPass, ParticlePasses, LanePasses, Divergence
         self.choose_passes()
         # compile-time: the threads the pair passes and the walls' pass share their items among (parallel.py);
         # 1 below SPREAD_MIN_FLUID fluid particles, where Taichi's own blocks of 512 are left as they are
-        workers = backend.threads() or (os.cpu_count() or 1) if self.arch == "cpu" else 1
-        self.spread_threads = workers if self.nf >= SPREAD_MIN_FLUID else 1
+        self.workers = backend.threads() or (os.cpu_count() or 1) if self.arch == "cpu" else 1
+        self.spread_threads = self.workers if self.nf >= SPREAD_MIN_FLUID else 1
         # compile-time: whether the light loops run serially (SERIAL_LIGHT_MAX_FLUID; never on a GPU)
         self.serial_light = self.arch == "cpu" and self.nf < SERIAL_LIGHT_MAX_FLUID
         # the wet walls' pass sums over fluid neighbours: light in 2D, not in 3D (serial, more than half of the 3D
