@@ -189,6 +189,15 @@ def _dfsph_keys(dim: int) -> dict:
     return {k: phys[k] for k in DFSPH_KEYS}
 
 
+def _with_tolerance(rec: dict) -> dict:
+    """A stored speed cell with its DFSPH density tolerance: a DFSPH cell from before the cells recorded it (named
+    `..._dfsph`) ran with the schema's default."""
+    if rec.get("pressure") == "dfsph" and rec.get("dfsph_density_error") is None:
+        from solver import Params
+        rec["dfsph_density_error"] = Params().dfsph_density_error
+    return rec
+
+
 def _pressure_tag(pressure: str, dim: int = 2) -> str:
     """A cell name's suffix: WCSPH's cells keep the names they had before the pressure solver was a choice;
     DFSPH's carry the density error they ran with (cells at another tolerance are not reused)."""
@@ -228,7 +237,8 @@ def _measure(sc, method, steps, warmup, developed, threads, profile=False, integ
     return {"dim": sc.dim, "method": method, "pressure": pressure, "integrator": integrator, "n_fluid": sc.n_fluid, "n_total": sc.n, "steps": steps,
             "wall_s": wall, "particle_steps_per_s": sc.n_fluid * steps / wall,
             "wall_s_per_sim_s": wall / spans[k], "first_step_s": first, "developed": developed,
-            "threads": threads, "repeats": repeats, "dfsph_density_error": solver_keys.get("dfsph_density_error"),
+            "threads": threads, "repeats": repeats,
+            "dfsph_density_error": sim.params.dfsph_density_error if pressure == "dfsph" else None,
             "particle_steps_per_s_runs": [sc.n_fluid * steps / w for w in walls],
             "particle_steps_per_s_min": sc.n_fluid * steps / max(walls),
             "particle_steps_per_s_max": sc.n_fluid * steps / min(walls),
@@ -322,13 +332,15 @@ def bench_speed(out: Path, quick: bool, methods, threads, fresh: bool, quiet: bo
     if comp is None and not quick:
         comp = cells.put("compile", compile_times())
     # the CSV holds every stored speed cell of the folder (all thread counts); the chart this run's
-    all_rows = [{"integrator": "symplectic", "pressure": "wcsph", **rec} for p in sorted(cache.glob("speed_*.json"))
-                if (rec := read_cell(p)) is not None]
+    all_rows = [_with_tolerance({"integrator": "symplectic", "pressure": "wcsph", **rec})
+                for p in sorted(cache.glob("speed_*.json")) if (rec := read_cell(p)) is not None]
     write_csv(out / "speed.csv", sorted(all_rows, key=lambda r: (r["threads"] or 0, r["integrator"], r["pressure"],
                                                                  r["dim"], r["method"], r["n_fluid"])),
               SPEED_COLUMNS)
-    if not quick:  # the chart and summary: every stored cell of this thread count and integrator, both dims
-        rows = [r for r in all_rows if r["threads"] == threads and r["integrator"] == integrator]
+    if not quick:  # the chart and summary: every stored cell of this thread count and integrator, both dims, DFSPH's
+        # at the tolerance the sweep runs (a folder may hold cells of an older one)
+        rows = [r for r in all_rows if r["threads"] == threads and r["integrator"] == integrator and (
+            r["pressure"] != "dfsph" or r["dfsph_density_error"] == _dfsph_keys(r["dim"])["dfsph_density_error"])]
     summary = {"machine": _machine(threads), "rows": rows, "phases_ms_per_step": phases, "compile": comp}
     stem = f"speed_{threads or 'all'}threads{tag}" if not quick else f"speed{tag}"
     write_json(out / f"{stem}.json", summary, strict=False)

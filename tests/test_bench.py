@@ -1,5 +1,6 @@
 """sph-app bench --quick: charts written, CSV columns right, a diverging cell recorded, cells reused."""
 import csv
+import json
 
 import pytest
 
@@ -55,11 +56,17 @@ def test_quick_speed_bench(tmp_path):
     assert err == {"wcsph": "", "dfsph": "0.05"}
     assert any(p.name.endswith("_dfsph0.05.json") for p in (out / "cells").iterdir())
     assert (out / "speed.png").stat().st_size > 5000
+    # a DFSPH cell stored before the cells recorded their tolerance (named ..._dfsph) ran at the schema's default
+    cell = next(p for p in (out / "cells").iterdir() if p.name.endswith("_dfsph0.05.json"))
+    old = json.loads(cell.read_text())
+    del old["dfsph_density_error"]
+    (out / "cells" / cell.name.replace("_dfsph0.05", "_dfsph")).write_text(json.dumps(old))
     # the one-pass Verlet scheme: its own cells and rows beside the symplectic ones
     assert bench.main_bench(["speed", "--quick", "--out", str(out), "--quiet", "--integrator", "verlet",
                              "--methods", "sph"]) == 0
     rows = _rows(out / "speed.csv")
-    assert sorted(r["integrator"] for r in rows) == ["symplectic"] * 2 + ["verlet"] * 2
+    assert sorted(r["integrator"] for r in rows) == ["symplectic"] * 3 + ["verlet"] * 2
+    assert sorted(r["dfsph_density_error"] for r in rows if r["pressure"] == "dfsph") == ["0.01", "0.05", "0.05"]
     assert (out / "speed_verlet.png").stat().st_size > 5000
 
 

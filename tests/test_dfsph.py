@@ -4,6 +4,7 @@ and a checkpoint carry the pressure over."""
 import numpy as np
 import pytest
 
+from conftest import assert_same_on_1_and_2_threads
 from solver import ConfigError, Params, Simulation, scene
 
 G = 9.81
@@ -243,3 +244,23 @@ def test_a_3d_column_follows_the_2d_one():
         assert not sim.lost_particles() and abs(e["closure"]) < 1e-4 * e["total_0"]
     for t in (0.1, 0.2):
         assert marks[3, t] == pytest.approx(marks[2, t], rel=0.05)
+
+
+SAME_DFSPH = """
+import sys, numpy as np
+from solver import backend, Params, Simulation, scene
+backend.init("cpu", "f32", int(sys.argv[1]))
+sim = Simulation(scene.dam_break(0.0073), Params(method="present", pressure="dfsph"))
+for _ in range(40):
+    sim.step()
+assert sim.df_serial and sim.df_serial_lists == (int(sys.argv[1]) == 1)  # the lists' fluid loop: parallel on 2
+s = sim.snapshot()
+np.savez(sys.argv[2], x=s.x, v=s.v, rho=s.rho, p=s.p, grad_v=s.grad_v)
+"""
+
+
+@pytest.mark.slow
+def test_the_neighbour_lists_in_parallel_give_the_serial_run(tmp_path):
+    """_df_factors' fluid loop runs in parallel on 2 threads and serially on 1: the same state, bit for bit
+    (each particle writes only its own rows of the lists)."""
+    assert_same_on_1_and_2_threads(SAME_DFSPH, tmp_path)
