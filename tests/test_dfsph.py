@@ -264,3 +264,16 @@ def test_the_neighbour_lists_in_parallel_give_the_serial_run(tmp_path):
     """_df_factors' fluid loop runs in parallel on 2 threads and serially on 1: the same state, bit for bit
     (each particle writes only its own rows of the lists)."""
     assert_same_on_1_and_2_threads(SAME_DFSPH, tmp_path)
+
+
+def test_presents_grad_v_from_the_lists_is_the_grid_pass_s():
+    """_df_grad_v (present's grad v of the state a DFSPH step leaves, summed over its neighbour lists) against the
+    update pass over the grid at dt = 0 (readouts._refresh_grad) on the same state, walls' ghost velocity included:
+    within 1e-5 of the largest |grad v| (measured: 2.9e-7, float32 sums in another order)."""
+    sim = Simulation(scene.dam_break(0.0146, walls="summation"), Params(method="present", pressure="dfsph"))
+    sim.advance_to(0.15)
+    assert sim.grad_valid
+    lists = sim.grad_v.to_numpy()[:sim.nf].copy()
+    sim._refresh_grad()
+    grid = sim.grad_v.to_numpy()[:sim.nf]
+    assert np.abs(lists - grid).max() < 1e-5 * np.abs(grid).max()
