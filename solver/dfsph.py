@@ -7,7 +7,7 @@ wall particle's is its own sum over the walls and the solid beyond plus sum_f V 
 wall particles with fluid near carry the constraints rho^_i <= 1 with multipliers k_i = rho0 p_i / rho_i^2 >= 0,
 whose force -sum_i k_i grad_a rho^_i is the pair form -dt sum_b V (k_a + k_b) grad_a W_ab. A step:
 
-    a_np      = g + laminar + SPS + the walls' contact force     the force pass with p = 0 (3.4, 3.6)
+    a_np      = g + laminar + SPS + the walls' contact force     the force pass, its viscous terms only (3.4, 3.6)
     v*        = v^n + dt a_np                                    dt = dfsph_cfl h / max |v|, at most DT_MAX
     v*       -= dt sum_b V (k_a + k_b) grad_a W_ab               the density solve: Jacobi steps until the
                 predicted density rho^_i + dt sum_b V (v*_i - v*_b) . grad_i W_ib is 1 within dfsph_density_error
@@ -34,29 +34,25 @@ import taichi as ti
 from . import backend, eos, terms
 from . import kernel as K
 from .errors import DivergenceError
-from .params import CFL_FORCE, CFL_VISCOUS
-from .passes import A_MAX, DISP2_MAX, KICK_POWERS, NEXT_SLOTS, NU_MAX, UPDATE_POWERS, V_MAX, WITH_XSPH
+from .integrator import divergence_free_dt
+from .passes import (A_MAX, DISP2_MAX, KICK_POWERS, NEXT_SLOTS, NU_MAX, ONE_PASS, ONLY_VISCOUS, UPDATE_POWERS, V_MAX,
+                     WITH_XSPH)
 from .scene import WALL, WALL_SLIP
 
-# the longest step [s]: on the tank at rest (8 mm, sph, 1 s) the density solve reaches its 100-iteration cap at 5 ms
-# (SPlisHSPlasH's default cap) and the RMS speed grows to 3 % of sqrt(g H); at 2 ms it takes 11 iterations a step
-# and holds 1.2 % (physics.md 3.10)
-DT_MAX = 2e-3
+DT_MAX = 2e-3  # the longest step [s]: at SPlisHSPlasH's 5 ms the tank at rest's solve stays at its cap (3.10)
 # the share of the last step's pressure sum a solve starts from, where the particle is compressed (SPlisHSPlasH's
 # half: the increments are >= 0, and the whole sum would ratchet; a tank at rest diverged in 6 steps)
 WARM_DENSITY, WARM_DIVERGENCE = 0.5, 0.5
 MIN_ITERATIONS = 2  # of the density solve (SPlisHSPlasH); the divergence solve runs at least one
 # the read-outs' pressure (probes, snapshots) is the steps' own averaged over this time [s], following each particle:
-# a step's sum K swings with where its solve stopped (the tank at rest at 8 mm: 0.67 +- 0.27 of the hydrostatic
-# pressure at mid-depth from sample to sample, its time mean 0.980); the probes' 1 ms sampling stays resolved
+# a step's sum K swings with where its solve stopped (physics.md 3.10); the probes' 1 ms sampling stays resolved
 PRESSURE_MEAN_S = 5e-3
 # the neighbour list's rows: twice the full lattice's neighbours within 2h = 2.6 dx (21 in 2D, 73 in 3D, h = 1.3 dx);
 # a particle with more (twice the lattice's density, or h_factor above 1.8) stops the run (_df_check_lists)
 MAX_NEIGHBOURS = {2: 48, 3: 160}
 # a solve runs as one serial task (_df_solve_serial) on the CPU where its fluid's pairs, n_fluid MAX_NEIGHBOURS / 2,
-# are at most this many; above, each of an iteration's loops runs in parallel. On 2 threads serial was the faster
-# up to 13k fluid particles in 2D, the two were level at 52k, and parallel was 10 % faster at 6,400 in 3D
-# (performance.md, "The measurements behind the code's choices")
+# are at most this many; above, each of an iteration's loops runs in parallel (performance.md, "The measurements
+# behind the code's choices")
 DF_SERIAL_MAX_PAIRS = 400_000
 # the slots of the drift's reductions (_df_drift): the pressure's share of the kick's work, the gravity mismatch
 DF_PROJECTION, DF_GRAVITY = 0, 1
@@ -127,21 +123,24 @@ class DivergenceFree:
         return g
 
     @ti.func
-    def _df_neighbour(self, gi: ti.template(), grid: ti.template(), xa, b):
-        """(b within 2h of xa, q = r / h, V grad_a W_ab with a smooth plane's normal part only)."""
-        r_ab, r2, q, F, _ = self._pair_geometry(grid, xa, b)
-        near = ti.static(1e-12 * self.h * self.h) < r2 < ti.static((K.SUPPORT * self.h) ** 2)
-        return near, q, ti.static(self.mass / self.rho0) * self._df_gradient(gi, b, F * r_ab)
+    def _df_pair(self, gi: ti.template(), b, r_ab, r2):
+        """(q = r / h, V grad_a W_ab with a smooth plane's normal part only) of a neighbour b within 2h, r2 > 0."""
+        q, F, _ = K.grad_w_factor(r2, ti.static(1.0 / self.h), ti.static(self.w_norm / self.h),
+                                  ti.static(terms.ETA2 * self.h * self.h))
+        return q, ti.static(self.mass / self.rho0) * self._df_gradient(gi, b, F * r_ab)
 
     @ti.func
-    def _df_push(self, i, j, g):
-        """Neighbour j of row i into the neighbour list, with V grad_i W_ij (the list holds MAX_NEIGHBOURS)."""
-        k = self.df_nbn[i]
+    def _df_push(self, i, k, j, g):
+        """Neighbour j with V grad_i W_ij into row i's slot k where the list holds it; returns k + 1."""
         if k < ti.static(self.df_max_nb):
-            self.df_nb[i, k] = j
-            self.df_g[i, k] = g
-            self.df_nbn[i] = k + 1
-        else:
+            self.df_nb[i, k], self.df_g[i, k] = j, g
+        return k + 1
+
+    @ti.func
+    def _df_close_list(self, i, k):
+        """Row i's length from its k neighbours; more than the list holds stops the run (_df_check_lists)."""
+        self.df_nbn[i] = ti.min(k, ti.static(self.df_max_nb))
+        if k > ti.static(self.df_max_nb):
             self.df_overflow[None] = 1
 
     @ti.kernel
@@ -150,29 +149,33 @@ class DivergenceFree:
         rho^_a = sum_b V W_ab (self included) with alpha_a = 1 / (|sum_b V grad W_ab|^2 + sum_f V^2 |grad W_af|^2);
         a wall's rho^_w = (its own sum over the walls and the solid beyond, wall_sum) / rho0 + sum_f V W_wf with
         alpha_w = 1 / sum_f V^2 |grad W_wf|^2, listed where fluid is near. The fluid's rho and 1/rho into the
-        pair factors, p / rho^2 = 0 for every particle, so that the force pass sums no pressure."""
+        pair factors, p / rho^2 = 0 for every particle (DFSPH's pressure is in its solves)."""
         V = ti.static(self.mass / self.rho0)
         support2, tiny2 = ti.static((K.SUPPORT * self.h) ** 2), ti.static(1e-12 * self.h * self.h)
         self.df_overflow[None] = 0
         ti.loop_config(serialize=self.df_serial_lists)  # parallel on 2+ threads (performance.md)
         for a in range(self.fgrid.n_active[None]):
             xa = self.x[a]
-            self.df_nbn[a] = 0
             rho_hat = V * K.w(0.0, ti.static(self.w_norm))
             G = ti.Vector.zero(float, self.dim)
             sq = 0.0
+            k = 0  # the list's length, kept in a register (stored once, below)
             for gi, grid in ti.static(self.grids):
                 c = grid.cell_coord(xa)
                 for s in range(grid.n_segments):
                     b0, b1 = grid.segment(c, s)
                     for b in range(b0, b1):
-                        near, q, g = self._df_neighbour(gi, grid, xa, b)
-                        if near:
+                        # the distance test first: the kernel only for the candidates within 2h (performance.md)
+                        r_ab = grid.min_image(xa - self.x[b])
+                        r2 = r_ab.norm_sqr()
+                        if tiny2 < r2 < support2:
+                            q, g = self._df_pair(gi, b, r_ab, r2)
                             rho_hat += V * K.w(q, ti.static(self.w_norm))
-                            self._df_push(a, b, g)
+                            k = self._df_push(a, k, b, g)
                             G += g
                             if ti.static(gi == 0):
                                 sq += g.norm_sqr()
+            self._df_close_list(a, k)
             # a particle with few neighbours (spray) steps as a half space at most, as the walls below: its exact
             # step would fling its few neighbours, and itself, at the speed of its density error over dt
             self.df_alpha[a] = 1.0 / ti.max(G.norm_sqr() + sq, ti.static(self.df_sq_half))
@@ -186,8 +189,7 @@ class DivergenceFree:
         for w in range(self.nf, self.n):
             self.p_r2[w] = 0.0
             xw = self.x[w]
-            self.df_nbn[w] = 0
-            sw, sq = 0.0, 0.0
+            sw, sq, k = 0.0, 0.0, 0
             c = self.fgrid.cell_coord(xw)
             for s in range(self.fgrid.n_segments):
                 b0, b1 = self.fgrid.segment(c, s)
@@ -195,9 +197,10 @@ class DivergenceFree:
                     r_wf, r2, q, F, _ = self._pair_geometry(self.fgrid, xw, f)
                     if tiny2 < r2 < support2:
                         g = -V * self._df_gradient(1, w, -F * r_wf)  # V grad_w W_wf, a smooth plane's normal part
-                        self._df_push(w, f, g)
+                        k = self._df_push(w, k, f, g)
                         sw += V * K.w(q, ti.static(self.w_norm))
                         sq += g.norm_sqr()
+            self._df_close_list(w, k)
             self.df_rho[w] = self.wall_sum[w - self.nf] / self.rho0 + sw
             # a wall that the fluid reaches with the kernel's tail only: its exact Jacobi step, 1 / sq, would push
             # its few neighbours as hard as it can and the solve would swing; it steps as a half space at most
@@ -425,8 +428,9 @@ class DivergenceFree:
     @ti.kernel
     def _df_grad_v(self):
         """(grad v)_a = -sum_b (m_b / rho_b) v_ab (x) grad_a W_ab over fluid and no-slip walls (ghost velocity; 3.5,
-        3.6) for present's next SPS stress, from _df_factors' lists (V grad W, V = m / rho0): no grid search."""
-        ti.loop_config(serialize=self.df_serial)
+        3.6) for present's next SPS stress, from _df_factors' lists (V grad W, V = m / rho0): no grid search; in
+        parallel as the lists' fluid loop (each particle writes its own row)."""
+        ti.loop_config(serialize=self.df_serial_lists)
         for a in range(self.fgrid.n_active[None]):
             va, G = self.v[a], ti.Matrix.zero(float, self.dim, self.dim)
             for k in range(self.df_nbn[a]):
@@ -532,16 +536,8 @@ class DivergenceFree:
         for name, val in (("max |a|", a_max), ("max |v|", v_max)):
             if not math.isfinite(val):
                 raise DivergenceError(self.t, self.step_count, name, val, self._hint())
-        dt = DT_MAX
-        v_est = v_max + (self.dt if self.dt > 0.0 else DT_MAX) * a_max
-        if v_est > 0.0:
-            dt = min(dt, self.params.dfsph_cfl * self.h / v_est)
-        if a_max > 0.0:
-            dt = min(dt, CFL_FORCE * math.sqrt(self.h / a_max))
-        nu_max = c.nu_m + float(st[NU_MAX])
-        if nu_max > 0.0:
-            dt = min(dt, CFL_VISCOUS * self.h * self.h / nu_max)
-        dt_cfl = dt
+        dt = dt_cfl = divergence_free_dt(self.h, self.params.dfsph_cfl, v_max, a_max, c.nu_m + float(st[NU_MAX]),
+                                         self.dt if self.dt > 0.0 else DT_MAX, DT_MAX)
         if self.params.dt_fixed is not None:
             dt = self.params.dt_fixed
         if dt_max is not None:
@@ -556,7 +552,7 @@ class DivergenceFree:
         if not self.df_ready:
             self._df_begin()
         c = self._df_coefficients(c)
-        self._forces_phase(c)  # a_np: g, laminar, SPS, the walls' contact force (p = 0); the bed's stress
+        self._forces_phase(c)  # a_np: g, laminar, SPS, the walls' contact force; the bed's stress
         dt, dt_cfl = self._df_time_step(c, dt_max)
         self._timed("update", self._df_kick, dt)  # v* = v^n + dt a_np
         it_d, err_d = self._timed("pressure", self._df_solve, self.v_n, dt, True, dt_cfl)  # the density solve
@@ -596,5 +592,7 @@ class DivergenceFree:
 
     def _df_coefficients(self, c):
         """The force pass's coefficients under DFSPH: the two-pass scheme's, without -v div v (zero by
-        construction where div v = 0, physics.md 3.4.1) and delta-SPH (the density is a kernel sum)."""
-        return dataclasses.replace(c, div_v=0, delta_coeff=0.0, verlet=False, force_options=0)
+        construction where div v = 0, physics.md 3.4.1) and delta-SPH (the density is a kernel sum); its
+        viscous terms only (ONLY_VISCOUS: the solves give the pressure, and no continuity rate is read), without
+        symplectic Euler's exchange (ONE_PASS)."""
+        return dataclasses.replace(c, div_v=0, delta_coeff=0.0, verlet=False, force_options=ONLY_VISCOUS | ONE_PASS)

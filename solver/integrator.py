@@ -55,3 +55,18 @@ def adaptive_dt(h: float, c0: float, v_max: float, a_max: float, nu_max: float, 
     if nu_max > 0.0:
         dt = min(dt, CFL_VISCOUS * h * h / nu_max)
     return dt
+
+
+def divergence_free_dt(h: float, dfsph_cfl: float, v_max: float, a_max: float, nu_max: float, dt_last: float,
+                       dt_longest: float) -> float:
+    """dt = min(dfsph_cfl h / (v_max + dt_last a_max), 0.25 sqrt(h/a_max), 0.125 h^2/nu_max, dt_longest), DFSPH's
+    velocity CFL (physics.md 3.10): no sound speed."""
+    dt = dt_longest
+    v_est = v_max + dt_last * a_max
+    if v_est > 0.0:
+        dt = min(dt, dfsph_cfl * h / v_est)
+    if a_max > 0.0:
+        dt = min(dt, CFL_FORCE * math.sqrt(h / a_max))
+    if nu_max > 0.0:
+        dt = min(dt, CFL_VISCOUS * h * h / nu_max)
+    return dt

@@ -351,7 +351,7 @@ class LanePasses:
         """_lane_sums with the forces: in one loop over the neighbours, or where the SPS stress or grad v is on,
         in two, the inviscid terms and then the viscous ones (one loop with all of present's terms compiled
         about 3 x slower; sph's one loop is faster than two: performance.md)."""
-        if ti.static(force_options & (WITH_SPS | WITH_GRAD)):
+        if ti.static(force_options & (WITH_SPS | WITH_GRAD) and not force_options & ONLY_VISCOUS):
             inviscid = self._lane_sums(cc, span, xa, va, self.v, rho_a, pa_r2, inv_rho_a, T, nu, dc,
                                        WITH_FORCES | ONLY_INVISCID | force_options, 0.0)
             viscous = self._lane_sums(cc, span, xa, va, self.v, rho_a, pa_r2, inv_rho_a, T, nu, dc,

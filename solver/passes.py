@@ -8,7 +8,9 @@ from dataclasses import dataclass
 ONE_PASS, WITH_GRAD, WITH_XSPH, WITH_DELTA, WITH_SPS = 1, 2, 4, 8, 16
 # the pair sums (ParticlePasses._pair_sums, LanePasses._lane_sums): the forces too, not only the kinematic sums;
 # of the lane pass's forces, only the inviscid part (pressure, continuity, XSPH, delta-SPH) or only the viscous
-# part (laminar, SPS, grad v): the lane force pass sums them in two loops where the SPS stress or grad v is on
+# part (laminar, SPS, grad v): the lane force pass sums them in two loops where the SPS stress or grad v is on.
+# ONLY_VISCOUS in force_options: the force pass sums the viscous terms alone, in one loop (DFSPH, physics.md 3.10,
+# whose pressure comes from its solves and whose density is a kernel sum)
 WITH_FORCES, ONLY_INVISCID, ONLY_VISCOUS = 32, 64, 128
 # the pressure force of fluid pairs with the corrected kernel gradient (physics.md 4.5; the force pass over
 # particles only: with it on, a simulation with lanes runs the passes over particles)

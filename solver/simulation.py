@@ -67,8 +67,8 @@ from .lanes import LANES, LanePasses
 from .params import Params
 from .particle_passes import ParticlePasses
 from .particles import ParticleState
-from .passes import (A_MAX, CHECKSUM, DISP2_MAX, N_IN_WALL, N_OUT, NU_MAX, ONE_PASS, RHO_COMP, RHO_ERR, RHO_WALL_ERR,
-                     V_MAX, WALL_DEPTH, WITH_DELTA, WITH_GRAD, WITH_KGC, WITH_XSPH, Coefficients)
+from .passes import (A_MAX, CHECKSUM, DISP2_MAX, N_IN_WALL, N_OUT, NU_MAX, ONE_PASS, ONLY_VISCOUS, RHO_COMP, RHO_ERR,
+                     RHO_WALL_ERR, V_MAX, WALL_DEPTH, WITH_DELTA, WITH_GRAD, WITH_KGC, WITH_XSPH, Coefficients)
 from .readouts import Readouts
 from .scene import Scene
 from .wall_pass import WallPass
@@ -261,7 +261,7 @@ class Simulation(ParticleState, WallPass, ParticlePasses, LanePasses, Divergence
     def _forces_pass(self, nu_m, use_sps, div_v, delta_coeff, force_options, stats):
         """The force pass of the chosen family; with the kernel correction on, the one over particles (the lanes
         have none), after L is brought up to date."""
-        if self.params.kernel_correction:
+        if self.params.kernel_correction and not force_options & ONLY_VISCOUS:  # DFSPH: no pressure force here
             self._ensure_correction()
             self._forces(nu_m, use_sps, div_v, delta_coeff, force_options | WITH_KGC, stats)
             self.L_next = True
