@@ -277,3 +277,26 @@ def test_presents_grad_v_from_the_lists_is_the_grid_pass_s():
     sim._refresh_grad()
     grid = sim.grad_v.to_numpy()[:sim.nf]
     assert np.abs(lists - grid).max() < 1e-5 * np.abs(grid).max()
+
+
+@pytest.mark.parametrize("method", ["sph", "present"])
+def test_the_force_pass_sums_no_pressure_under_dfsph(method):
+    """physics.md 3.10: DFSPH's force pass sums the viscous terms alone (ONLY_VISCOUS), the pressure being its solves'.
+    Its acceleration does not change when every particle's p / rho^2 is set to a pressure of the equation of state's
+    size, where the WCSPH force pass's does (present: its one viscous loop, not the two loops of WCSPH's lanes)."""
+    sim = Simulation(scene.dam_break(0.0146, walls="summation"), Params(method=method, pressure="dfsph"))
+    sim.advance_to(0.05)
+    c = sim._df_coefficients(sim._coefficients())
+
+    def acc_with(p_r2):
+        sim.p_r2.from_numpy(p_r2)
+        sim._forces_phase(c)
+        return sim.acc.to_numpy()[:sim.nf].copy()
+
+    zero = np.zeros(sim.p_r2.shape[0], sim.p_r2.to_numpy().dtype)
+    loaded = zero + np.random.default_rng(1).uniform(0.5, 1.5, zero.shape).astype(zero.dtype) * 9.81 * 0.146 / 1000.0
+    assert np.array_equal(acc_with(zero), acc_with(loaded))
+    wcsph = sim._coefficients()  # the same state through WCSPH's force pass: the pressure moves it
+    sim.p_r2.from_numpy(loaded)
+    sim._forces_phase(wcsph)
+    assert np.abs(sim.acc.to_numpy()[:sim.nf] - acc_with(zero)).max() > 1.0

@@ -204,3 +204,15 @@ def test_a_particle_bouncing_on_a_wall_keeps_its_density_and_energy_under_symple
     assert abs(e["works"]["walls"]) < 1e-3 * abs(e["total_0"])
     assert abs(e["total"] - e["total_0"]) < 2e-3 * abs(e["total_0"])
     assert abs(e["closure"]) < 1e-3 * abs(e["total_0"])
+
+
+def test_divergence_free_dt_takes_the_tightest_of_its_limits():
+    """physics.md 3.10: dt = min(dfsph_cfl h / (v_max + dt_last a_max), 0.25 sqrt(h / a_max), 0.125 h^2 / nu_max,
+    dt_longest); no sound speed enters."""
+    from solver.integrator import divergence_free_dt
+    h = 0.01
+    assert divergence_free_dt(h, 0.4, 2.0, 0.0, 0.0, 1e-3, 1.0) == pytest.approx(0.4 * h / 2.0)
+    assert divergence_free_dt(h, 0.4, 2.0, 100.0, 0.0, 1e-2, 1.0) == pytest.approx(0.4 * h / 3.0)  # v + dt_last a
+    assert divergence_free_dt(h, 0.4, 0.0, 1e6, 0.0, 0.0, 1.0) == pytest.approx(0.25 * (h / 1e6) ** 0.5)
+    assert divergence_free_dt(h, 0.4, 0.0, 0.0, 1.0, 0.0, 1.0) == pytest.approx(0.125 * h * h)
+    assert divergence_free_dt(h, 0.4, 0.0, 0.0, 0.0, 0.0, 2e-3) == 2e-3  # at rest: the longest step
