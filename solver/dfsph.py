@@ -33,11 +33,12 @@ import taichi as ti
 
 from . import backend, eos, terms
 from . import kernel as K
+from .dfsph_lists import NeighbourLists
 from .errors import DivergenceError
 from .integrator import divergence_free_dt
 from .passes import (A_MAX, DISP2_MAX, KICK_POWERS, NEXT_SLOTS, NU_MAX, ONE_PASS, ONLY_VISCOUS, UPDATE_POWERS, V_MAX,
                      WITH_XSPH)
-from .scene import WALL, WALL_SLIP
+from .scene import WALL
 
 DT_MAX = 2e-3  # the longest step [s]: at SPlisHSPlasH's 5 ms the tank at rest's solve stays at its cap (3.10)
 # the share of the last step's pressure sum a solve starts from, where the particle is compressed (SPlisHSPlasH's
@@ -64,7 +65,7 @@ class _FieldOwner:
 
 
 @ti.data_oriented
-class DivergenceFree:
+class DivergenceFree(NeighbourLists):
     """Mixin of Simulation: the DFSPH step (physics.md 3.10)."""
 
     def _allocate_dfsph(self):
@@ -75,7 +76,7 @@ class DivergenceFree:
         # a solve's iterations and error, or a kinetic energy: each kernel that returns values writes every slot
         # read after it (on a GPU back-end Taichi copies a numpy argument back whole, but not in: lavapipe)
         self.df_out = np.zeros(2, self.df_stats.dtype)
-        backend.fast_kernels(self, "_df_factors", "_df_source", "_df_warm", "_df_apply", "_df_solve_serial",
+        backend.fast_kernels(self, "_df_factors_k", "_df_source", "_df_warm", "_df_apply", "_df_solve_serial",
                              "_df_scale", "_df_kick", "_df_drift", "_df_carry", "_df_pressure", "_df_after_walls",
                              "_df_kinetic", "_df_grad_v")
         self.df_ready = False  # the K sums and the summation density belong to the current state
@@ -113,103 +114,6 @@ class DivergenceFree:
         F.close()
 
     # ------------------------------------------------------------ kernels
-    @ti.func
-    def _df_gradient(self, gi: ti.template(), b, gW):
-        """grad W of a pair, a smooth plane wall's normal part only (physics.md 3.6)."""
-        g = gW
-        if ti.static(gi == 1 and self.slip_axis >= 0):
-            if self.kind[b] == WALL_SLIP:
-                g = terms.smooth_wall_gradient(gW, ti.static(self.slip_axis))
-        return g
-
-    @ti.func
-    def _df_pair(self, gi: ti.template(), b, r_ab, r2):
-        """(q = r / h, V grad_a W_ab with a smooth plane's normal part only) of a neighbour b within 2h, r2 > 0."""
-        q, F, _ = K.grad_w_factor(r2, ti.static(1.0 / self.h), ti.static(self.w_norm / self.h),
-                                  ti.static(terms.ETA2 * self.h * self.h))
-        return q, ti.static(self.mass / self.rho0) * self._df_gradient(gi, b, F * r_ab)
-
-    @ti.func
-    def _df_push(self, i, k, j, g):
-        """Neighbour j with V grad_i W_ij into row i's slot k where the list holds it; returns k + 1."""
-        if k < ti.static(self.df_max_nb):
-            self.df_nb[i, k], self.df_g[i, k] = j, g
-        return k + 1
-
-    @ti.func
-    def _df_close_list(self, i, k):
-        """Row i's length from its k neighbours; more than the list holds stops the run (_df_check_lists)."""
-        self.df_nbn[i] = ti.min(k, ti.static(self.df_max_nb))
-        if k > ti.static(self.df_max_nb):
-            self.df_overflow[None] = 1
-
-    @ti.kernel
-    def _df_factors(self):
-        """rho^, alpha and the neighbour lists (j, V grad_i W_ij) at the current positions (3.10): the fluid's
-        rho^_a = sum_b V W_ab (self included) with alpha_a = 1 / (|sum_b V grad W_ab|^2 + sum_f V^2 |grad W_af|^2);
-        a wall's rho^_w = (its own sum over the walls and the solid beyond, wall_sum) / rho0 + sum_f V W_wf with
-        alpha_w = 1 / sum_f V^2 |grad W_wf|^2, listed where fluid is near. The fluid's rho and 1/rho into the
-        pair factors, p / rho^2 = 0 for every particle (DFSPH's pressure is in its solves)."""
-        V = ti.static(self.mass / self.rho0)
-        support2, tiny2 = ti.static((K.SUPPORT * self.h) ** 2), ti.static(1e-12 * self.h * self.h)
-        self.df_overflow[None] = 0
-        ti.loop_config(serialize=self.df_serial_lists)  # parallel on 2+ threads (performance.md)
-        for a in range(self.fgrid.n_active[None]):
-            xa = self.x[a]
-            rho_hat = V * K.w(0.0, ti.static(self.w_norm))
-            G = ti.Vector.zero(float, self.dim)
-            sq = 0.0
-            k = 0  # the list's length, kept in a register (stored once, below)
-            for gi, grid in ti.static(self.grids):
-                c = grid.cell_coord(xa)
-                for s in range(grid.n_segments):
-                    b0, b1 = grid.segment(c, s)
-                    for b in range(b0, b1):
-                        # the distance test first: the kernel only for the candidates within 2h (performance.md)
-                        r_ab = grid.min_image(xa - self.x[b])
-                        r2 = r_ab.norm_sqr()
-                        if tiny2 < r2 < support2:
-                            q, g = self._df_pair(gi, b, r_ab, r2)
-                            rho_hat += V * K.w(q, ti.static(self.w_norm))
-                            k = self._df_push(a, k, b, g)
-                            G += g
-                            if ti.static(gi == 0):
-                                sq += g.norm_sqr()
-            self._df_close_list(a, k)
-            # a particle with few neighbours (spray) steps as a half space at most, as the walls below: its exact
-            # step would fling its few neighbours, and itself, at the speed of its density error over dt
-            self.df_alpha[a] = 1.0 / ti.max(G.norm_sqr() + sq, ti.static(self.df_sq_half))
-            self.df_rho[a] = rho_hat
-            rho = self.rho0 * rho_hat
-            self.rho[a] = rho
-            self.inv_rho[a] = 1.0 / rho
-            self.p_r2[a] = 0.0
-        self.df_n_wet[None] = 0
-        ti.loop_config(serialize=self.df_serial)
-        for w in range(self.nf, self.n):
-            self.p_r2[w] = 0.0
-            xw = self.x[w]
-            sw, sq, k = 0.0, 0.0, 0
-            c = self.fgrid.cell_coord(xw)
-            for s in range(self.fgrid.n_segments):
-                b0, b1 = self.fgrid.segment(c, s)
-                for f in range(b0, b1):
-                    r_wf, r2, q, F, _ = self._pair_geometry(self.fgrid, xw, f)
-                    if tiny2 < r2 < support2:
-                        g = -V * self._df_gradient(1, w, -F * r_wf)  # V grad_w W_wf, a smooth plane's normal part
-                        k = self._df_push(w, k, f, g)
-                        sw += V * K.w(q, ti.static(self.w_norm))
-                        sq += g.norm_sqr()
-            self._df_close_list(w, k)
-            self.df_rho[w] = self.wall_sum[w - self.nf] / self.rho0 + sw
-            # a wall that the fluid reaches with the kernel's tail only: its exact Jacobi step, 1 / sq, would push
-            # its few neighbours as hard as it can and the solve would swing; it steps as a half space at most
-            self.df_alpha[w] = 1.0 / ti.max(sq, ti.static(self.df_sq_half)) if sq > 0.0 else 0.0
-            if sq > 0.0:
-                self.df_wet[ti.atomic_add(self.df_n_wet[None], 1)] = w
-            else:
-                self.df_kd[w], self.df_kv[w], self.df_k[w] = 0.0, 0.0, 0.0
-
     @ti.func
     def _df_increment(self, i, src, dt):
         """k_i = s_i alpha_i / dt^2 for a compression s_i > 0, else 0 (a free surface pulls nothing): the Jacobi

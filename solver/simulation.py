@@ -9,6 +9,7 @@ Knows nothing of windows or files. Simulation is composed of its parts, one modu
     readouts.py         Readouts: snapshot(), readout(), energy(), the lost particles, the tests' diagnostics
     audit.py            EnergyAudit: the works booked from the passes' powers (physics.md 3.4.2)
     dfsph.py            DivergenceFree: the step of physics.pressure = dfsph, the incompressible solver (3.10)
+    dfsph_lists.py      NeighbourLists: DFSPH's per-step neighbour lists and factors
 
 and this module holds what ties them together: the parameters' coefficients, which pass family runs, and
 step() as its phases. Each neighbour loop scans the fluid grid, then the wall grid (ti.static: the kind of
