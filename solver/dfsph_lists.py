@@ -31,8 +31,7 @@ class NeighbourLists:
     @ti.func
     def _df_pair(self, gi: ti.template(), b, r_ab, r2):
         """(q = r / h, V grad_a W_ab with a smooth plane's normal part only) of a neighbour b within 2h, r2 > 0."""
-        q, F, _ = K.grad_w_factor(r2, ti.static(1.0 / self.h), ti.static(self.w_norm / self.h),
-                                  ti.static(terms.ETA2 * self.h * self.h))
+        q, F, _ = self._kernel_factor(r2)
         return q, ti.static(self.mass / self.rho0) * self._df_gradient(gi, b, F * r_ab)
 
     @ti.func

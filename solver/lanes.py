@@ -41,7 +41,6 @@ from .passes import (A_MAX, CHECKSUM, DE_PERIODIC, EXCHANGE_POWERS, FORCE_SLOTS,
                      RHO_COMP, RHO_ERR, UPDATE_POWERS, V_MAX, WALL_DEPTH, WITH_DELTA, WITH_FORCES, WITH_GRAD, WITH_SPS,
                      WITH_STEP_CONTINUITY, WITH_XSPH)
 from .scene import WALL, WALL_SLIP
-from .terms import ETA2
 
 LANES = 8  # particles a task evaluates at once: 8 f32 fill an AVX2 register (4 and 16 were slower at 40k)
 
@@ -232,8 +231,7 @@ class LanePasses:
         xb = self.x[b]
         d = [grid.min_image_axis(xa[k] - xb[k], k) for k in ti.static(range(self.dim))]
         r2 = ti.max(vec.dot(d, d), ti.static(1e-12 * self.h * self.h))
-        q, F, inv_r2e = K.grad_w_factor(r2, ti.static(1.0 / self.h), ti.static(self.w_norm / self.h),
-                                        ti.static(ETA2 * self.h * self.h))
+        q, F, inv_r2e = self._kernel_factor(r2)
         return d, r2, q, F, inv_r2e
 
     def _forces_lanes(self, nu_m, use_sps, div_v, delta_coeff, force_options, stats):

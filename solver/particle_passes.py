@@ -46,12 +46,18 @@ class ParticlePasses:
         return eos.pressure(rho, self.rho0, self.B) / (rho * rho)
 
     @ti.func
+    def _kernel_factor(self, r2):
+        """kernel.grad_w_factor with this scene's h and eta^2 (physics.md 3.1): q, F (grad_a W_ab = F r_ab) and
+        1/(r^2 + eta^2) for r2 > 0; elementwise, so lane vectors too. Every pass's kernel evaluation."""
+        return K.grad_w_factor(r2, ti.static(1.0 / self.h), ti.static(self.w_norm / self.h),
+                               ti.static(ETA2 * self.h * self.h))
+
+    @ti.func
     def _pair_geometry(self, grid: ti.template(), xa, b):
         """r_ab (minimum image, physics.md 3.8), r^2, and kernel.grad_w_factor's q, F, 1/(r^2 + eta^2)."""
         r_ab = grid.min_image(xa - self.x[b])
         r2 = r_ab.norm_sqr()
-        q, F, inv_r2e = K.grad_w_factor(ti.max(r2, ti.static(1e-12 * self.h * self.h)), ti.static(1.0 / self.h),
-                                        ti.static(self.w_norm / self.h), ti.static(ETA2 * self.h * self.h))
+        q, F, inv_r2e = self._kernel_factor(ti.max(r2, ti.static(1e-12 * self.h * self.h)))
         return r_ab, r2, q, F, inv_r2e
 
     @ti.func

@@ -12,7 +12,6 @@ from . import kernel as K
 from . import parallel, terms, wall_models, walls
 from .passes import DE_STORED, DE_STORED_XSPH, N_WALLS_DONE, RHO_WALL_ERR
 from .scene import WALL_SLIP
-from .terms import ETA2
 
 
 @ti.data_oriented
@@ -226,8 +225,7 @@ class WallPass:
                         for b in range(b0, b1):
                             r_wf = self.fgrid.min_image(xa - self.x[b])
                             r2 = ti.max(r_wf.norm_sqr(), ti.static(1e-12 * self.h * self.h))
-                            q, F, _ = K.grad_w_factor(r2, ti.static(1.0 / self.h), ti.static(self.w_norm / self.h),
-                                                      ti.static(ETA2 * self.h * self.h))
+                            q, F, _ = self._kernel_factor(r2)
                             W = K.w(q, self.w_norm)
                             sW += W
                             svW += self.v[b] * W
@@ -242,9 +240,7 @@ class WallPass:
                                         u_f += self.xs_g[b]
                                     r_old = r_wf + dt_wall * u_f
                                     r2_old = ti.max(r_old.norm_sqr(), ti.static(1e-12 * self.h * self.h))
-                                    _q, F_old, _ = K.grad_w_factor(r2_old, ti.static(1.0 / self.h),
-                                                                   ti.static(self.w_norm / self.h),
-                                                                   ti.static(ETA2 * self.h * self.h))
+                                    _q, F_old, _ = self._kernel_factor(r2_old)
                                     gP = 0.5 * (gP + F_old * r_old)
                                 if ti.static(self.slip_axis >= 0):
                                     if smooth_a:  # a smooth plane wall: the normal part (3.6)
