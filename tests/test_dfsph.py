@@ -283,7 +283,8 @@ def test_presents_grad_v_from_the_lists_is_the_grid_pass_s():
 def test_the_force_pass_sums_no_pressure_under_dfsph(method):
     """physics.md 3.10: DFSPH's force pass sums the viscous terms alone (ONLY_VISCOUS), the pressure being its solves'.
     Its acceleration does not change when every particle's p / rho^2 is set to a pressure of the equation of state's
-    size, where the WCSPH force pass's does (present: its one viscous loop, not the two loops of WCSPH's lanes)."""
+    size, where the WCSPH force pass's does; its viscous acceleration is the WCSPH pass's on the same state (present:
+    its one viscous loop, not the two loops of WCSPH's lanes)."""
     sim = Simulation(scene.dam_break(0.0146, walls="summation"), Params(method=method, pressure="dfsph"))
     sim.advance_to(0.05)
     c = sim._df_coefficients(sim._coefficients())
@@ -296,7 +297,13 @@ def test_the_force_pass_sums_no_pressure_under_dfsph(method):
     zero = np.zeros(sim.p_r2.shape[0], sim.p_r2.to_numpy().dtype)
     loaded = zero + np.random.default_rng(1).uniform(0.5, 1.5, zero.shape).astype(zero.dtype) * 9.81 * 0.146 / 1000.0
     assert np.array_equal(acc_with(zero), acc_with(loaded))
-    wcsph = sim._coefficients()  # the same state through WCSPH's force pass: the pressure moves it
+    a_visc = sim.a_visc.to_numpy()[:sim.nf].copy()
+    wcsph = sim._coefficients()  # the same state through WCSPH's force pass
+    sim.p_r2.from_numpy(zero)
+    sim._forces_phase(wcsph)  # its viscous terms are DFSPH's: the same laminar (and SPS) sum, not zero
+    ref = sim.a_visc.to_numpy()[:sim.nf]
+    assert np.abs(ref).max() > 0.1 and np.abs(a_visc - ref).max() < 1e-4 * np.abs(ref).max()
+    # the pressure moves WCSPH's acceleration
     sim.p_r2.from_numpy(loaded)
     sim._forces_phase(wcsph)
     assert np.abs(sim.acc.to_numpy()[:sim.nf] - acc_with(zero)).max() > 1.0
