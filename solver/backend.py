@@ -35,6 +35,7 @@ def init(arch: str = "cpu", precision: str = "f32", threads: int | None = None,
     os.environ.setdefault("TI_LOG_LEVEL", "warn")  # no "[Taichi] Starting on arch" line on stdout
     chosen = _resolve(arch)
     _short_source_positions()
+    _read_each_source_once()
     kw = dict(arch=getattr(ti, chosen), default_fp=ti.f32 if precision == "f32" else ti.f64,
               offline_cache=offline_cache, debug=debug)
     if threads is not None and chosen == "cpu":
@@ -64,6 +65,27 @@ def _short_source_positions() -> None:
         return f'File "{self.file}", line {node.lineno + self.lineno_offset}, in {self.func.func.__name__}:\n'
 
     ctx.get_pos_info, ctx._short_positions = get_pos_info, True
+
+
+def _read_each_source_once() -> None:
+    """Taichi 1.7 reads a function's source (inspect.getsourcelines: the file's lines, tokenised to find the
+    block) at every call site it compiles: 663 reads for a present dam break's Simulation and first step. The
+    lines of a function do not change while the process lives, so each function's are read once; Taichi still
+    parses them at every site (performance.md, "The measurements behind the code's choices")."""
+    from taichi.lang import kernel_impl
+    read = getattr(kernel_impl, "getsourcelines", None)
+    if read is None or getattr(read, "_once", False):
+        return
+    lines = {}  # the function -> (its source lines, the first line's number)
+
+    def getsourcelines(func):
+        hit = lines.get(func)
+        if hit is None:
+            hit = lines[func] = read(func)
+        return list(hit[0]), hit[1]
+
+    getsourcelines._once = True
+    kernel_impl.getsourcelines = getsourcelines
 
 
 class Fields:

@@ -92,3 +92,23 @@ def test_fields_of_a_runtime_before_a_reinitialisation_are_never_handed_out():
     r = subprocess.run([sys.executable, "-c", REINIT], cwd=Path(__file__).resolve().parents[1], capture_output=True,
                        text=True, timeout=300)
     assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stderr[-2000:]
+
+
+def test_taichi_reads_a_functions_source_once_and_gets_what_inspect_gives(monkeypatch):
+    """backend._read_each_source_once: the compiler's source read is inspect's, made once per function."""
+    import inspect
+
+    from taichi.lang import _wrap_inspect, kernel_impl
+    assert backend.is_initialised()  # backend.init installed it
+    calls = []
+    original = inspect.getsourcelines
+    monkeypatch.setattr(_wrap_inspect.inspect, "getsourcelines", lambda f: calls.append(f) or original(f))
+
+    def a_function_never_read_before(x):
+        return x + 1
+
+    first = kernel_impl.getsourcelines(a_function_never_read_before)
+    first[0].append("changed by a caller\n")  # a caller's list is its own
+    second = kernel_impl.getsourcelines(a_function_never_read_before)
+    assert second == original(a_function_never_read_before)
+    assert calls == [a_function_never_read_before]  # read once
