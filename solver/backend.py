@@ -69,12 +69,13 @@ def _short_source_positions() -> None:
 
 def _read_each_source_once() -> None:
     """Taichi 1.7 reads a function's source (inspect.getsourcelines: the file's lines, tokenised to find the
-    block) at every call site it compiles: 663 reads for a present dam break's Simulation and first step. The
-    lines of a function do not change while the process lives, so each function's are read once; Taichi still
-    parses them at every site (performance.md, "The measurements behind the code's choices")."""
+    block) and reformats each line (textwrap) at every call site it compiles: 663 reads for a present dam break's
+    Simulation and first step. The lines of a function do not change while the process lives, so each function's
+    are read, and each text reformatted, once; Taichi still parses them at every site (performance.md, "The
+    measurements behind the code's choices")."""
     from taichi.lang import kernel_impl
-    read = getattr(kernel_impl, "getsourcelines", None)
-    if read is None or getattr(read, "_once", False):
+    read, wrap = getattr(kernel_impl, "getsourcelines", None), getattr(kernel_impl, "textwrap", None)
+    if read is None or wrap is None or getattr(read, "_once", False):
         return
     lines = {}  # the function -> (its source lines, the first line's number)
 
@@ -86,6 +87,30 @@ def _read_each_source_once() -> None:
 
     getsourcelines._once = True
     kernel_impl.getsourcelines = getsourcelines
+    kernel_impl.textwrap = _TextwrapOnce(wrap)
+
+
+class _TextwrapOnce:
+    """textwrap for Taichi's compiler (_read_each_source_once): fill() and dedent() of a text computed once."""
+
+    def __init__(self, module):
+        self._module, self._filled, self._dedented = module, {}, {}
+
+    def fill(self, text, **kw):
+        key = (text, tuple(sorted(kw.items())))
+        hit = self._filled.get(key)
+        if hit is None:
+            hit = self._filled[key] = self._module.fill(text, **kw)
+        return hit
+
+    def dedent(self, text):
+        hit = self._dedented.get(text)
+        if hit is None:
+            hit = self._dedented[text] = self._module.dedent(text)
+        return hit
+
+    def __getattr__(self, name):  # the rest of textwrap as it is
+        return getattr(self._module, name)
 
 
 class Fields:

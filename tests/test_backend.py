@@ -95,8 +95,10 @@ def test_fields_of_a_runtime_before_a_reinitialisation_are_never_handed_out():
 
 
 def test_taichi_reads_a_functions_source_once_and_gets_what_inspect_gives(monkeypatch):
-    """backend._read_each_source_once: the compiler's source read is inspect's, made once per function."""
+    """backend._read_each_source_once: the compiler's source read is inspect's, made once per function, and its
+    reformatting of the lines is textwrap's."""
     import inspect
+    import textwrap
 
     from taichi.lang import _wrap_inspect, kernel_impl
     assert backend.is_initialised()  # backend.init installed it
@@ -112,3 +114,8 @@ def test_taichi_reads_a_functions_source_once_and_gets_what_inspect_gives(monkey
     second = kernel_impl.getsourcelines(a_function_never_read_before)
     assert second == original(a_function_never_read_before)
     assert calls == [a_function_never_read_before]  # read once
+    text = "    def f(x):\n\treturn x  \n"
+    for _ in range(2):  # the reformatting, computed once, is textwrap's
+        assert kernel_impl.textwrap.fill(text, tabsize=4, width=9999) == textwrap.fill(text, tabsize=4, width=9999)
+        assert kernel_impl.textwrap.dedent(text) == textwrap.dedent(text)
+    assert kernel_impl.textwrap.TextWrapper is textwrap.TextWrapper
