@@ -178,7 +178,7 @@ class Fields:
     def close(self) -> None:
         """Zero the fields taken over; free them all for a later owner once this one is collected."""
         if self._taken:
-            _zero_fields(tuple(self._taken))
+            zero_fields(self._taken)
         owner = self._owner()
         if owner is None or not self._made:
             return
@@ -197,16 +197,31 @@ def _as_shape(shape) -> tuple:
     return tuple(int(k) for k in shape) if isinstance(shape, (tuple, list)) else (int(shape),) if shape != () else ()
 
 
-def _zero_fields(fields):
-    """Every entry of the given fields to 0, as Taichi allocates them."""
-    for k0 in ti.static(range(0, len(fields), 32)):  # in blocks of 32 (Taichi warns of longer unrolled loops)
-        for k in ti.static(range(k0, min(k0 + 32, len(fields)))):
-            for I in ti.grouped(fields[k]):
-                fields[k][I] = ti.zero(fields[k][I])
+def _zero_fields(groups):
+    """Every entry of the given fields to 0, as Taichi allocates them: groups holds (shape, fields of that shape),
+    one loop a group. A loop a field made this kernel's first launch (the LLVM compile) take 0.47 s for the fields
+    of a dam break's Simulation, one a group 0.055 s (performance.md, "A new Simulation's set-up")."""
+    for g in ti.static(range(len(groups))):
+        shape, fields = ti.static(groups[g][0], groups[g][1])
+        if ti.static(len(shape) == 0):
+            for k in ti.static(range(len(fields))):
+                fields[k][None] = ti.zero(fields[k][None])
+        else:
+            for I in ti.grouped(ti.ndrange(*shape)):
+                for k in ti.static(range(len(fields))):
+                    fields[k][I] = ti.zero(fields[k][I])
 
 
-_zero_fields.__annotations__ = {"fields": ti.template()}  # not a string (this module's annotations are)
+_zero_fields.__annotations__ = {"groups": ti.template()}  # not a string (this module's annotations are)
 _zero_fields = ti.kernel(_zero_fields)
+
+
+def zero_fields(fields) -> None:
+    """Zero the fields, grouped by shape, at most 32 a group (Taichi warns of longer unrolled loops)."""
+    by_shape = {}
+    for f in fields:
+        by_shape.setdefault(tuple(f.shape), []).append(f)
+    _zero_fields(tuple((shape, tuple(fs[k:k + 32])) for shape, fs in by_shape.items() for k in range(0, len(fs), 32)))
 
 
 # Taichi 1.7 keeps at most 512 field trees in one process and crashes (a segmentation fault) past the last:

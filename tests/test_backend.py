@@ -119,3 +119,15 @@ def test_taichi_reads_a_functions_source_once_and_gets_what_inspect_gives(monkey
         assert kernel_impl.textwrap.fill(text, tabsize=4, width=9999) == textwrap.fill(text, tabsize=4, width=9999)
         assert kernel_impl.textwrap.dedent(text) == textwrap.dedent(text)
     assert kernel_impl.textwrap.TextWrapper is textwrap.TextWrapper
+
+
+def test_zero_fields_zeroes_every_entry_of_fields_of_every_shape_and_kind():
+    """backend.zero_fields, which a Simulation taking over a collected one's fields runs on them: 0-D, 1-D and 2-D
+    fields, scalars, vectors and matrices, and more than one group of 32 of a shape."""
+    fields = [ti.field(ti.f32, ()), ti.field(ti.i32, 7), ti.Vector.field(2, ti.f32, 7),
+              ti.Matrix.field(2, 2, ti.f32, 7), ti.field(ti.f32, (3, 5))] + [ti.field(ti.f32, 11) for _ in range(40)]
+    for f in fields:
+        f.fill(3)
+    backend.zero_fields(fields)
+    for f in fields:
+        assert not np.any(f.to_numpy()), f.shape
