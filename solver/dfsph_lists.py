@@ -111,7 +111,6 @@ class NeighbourLists:
             else:
                 self.df_kd[w], self.df_kv[w], self.df_k[w] = 0.0, 0.0, 0.0
 
-
     @ti.func
     def _df_fluid_factors(self, a, k, grad_sq, rho_hat):
         """Fluid particle a's list length k, alpha_a, rho^_a and its pair factors (p / rho^2 = 0). A particle with

@@ -49,12 +49,7 @@ DT_COLLAPSE = 1e-3  # dt below this fraction of its initial value is a divergenc
 
 def adaptive_dt(h: float, c0: float, v_max: float, a_max: float, nu_max: float, cfl: float) -> float:
     """dt = min(cfl h/(c0 + v_max), 0.25 sqrt(h/a_max), 0.125 h^2/nu_eff,max)   (physics.md 3.7)"""
-    dt = cfl * h / (c0 + v_max)
-    if a_max > 0.0:
-        dt = min(dt, CFL_FORCE * math.sqrt(h / a_max))
-    if nu_max > 0.0:
-        dt = min(dt, CFL_VISCOUS * h * h / nu_max)
-    return dt
+    return _force_and_viscous_limits(cfl * h / (c0 + v_max), h, a_max, nu_max)
 
 
 def divergence_free_dt(h: float, dfsph_cfl: float, v_max: float, a_max: float, nu_max: float, dt_last: float,
@@ -65,6 +60,11 @@ def divergence_free_dt(h: float, dfsph_cfl: float, v_max: float, a_max: float, n
     v_est = v_max + dt_last * a_max
     if v_est > 0.0:
         dt = min(dt, dfsph_cfl * h / v_est)
+    return _force_and_viscous_limits(dt, h, a_max, nu_max)
+
+
+def _force_and_viscous_limits(dt: float, h: float, a_max: float, nu_max: float) -> float:
+    """min(dt, 0.25 sqrt(h/a_max), 0.125 h^2/nu_max): the force and viscous limits both schemes share (3.7)."""
     if a_max > 0.0:
         dt = min(dt, CFL_FORCE * math.sqrt(h / a_max))
     if nu_max > 0.0:
